@@ -1,0 +1,325 @@
+"""Passable width ahead of the leader from its 2D lidar scan (paper eq. 25-30; DESIGN.md §4).
+
+Pipeline of `measure_passage`, and the decisions it makes:
+
+1. **Hits.** `scan_points` turns ranges into world points. A beam that hits nothing (range
+   non-finite, non-positive, or >= range_m - 1e-6) is dropped: it is open space.
+2. **Not obstacles.** Hits within `ignore_radius_m` of any `ignore_xy` point are dropped: the
+   other robots' known positions, so that the leader never takes its followers for obstacles.
+   (A robot right against a wall leaves a hole in that wall; if the hole is wider than d_r' it
+   shows up as a false gap. Keep `ignore_radius_m` at about a body radius plus noise.)
+3. **Path frame.** Points are expressed in the path frame: origin at the robot, x along
+   `heading_rad` (the direction to the next waypoint, not necessarily the robot's heading).
+4. **Window.** Only hits with 0 < x < look_ahead_m and |y| < band_m are kept. The default band
+   is formation_width_m (D_Fmax): obstacles farther aside than the whole formation do not
+   constrain it.
+5. **Clusters.** Successive hits (in beam order) closer than gap_m = robot_width_m (d_r') join:
+   no robot passes between two hits closer than its theoretical width. The join ignores beams
+   in between that were dropped (a no-hit beam between two close hits is a hole no robot fits
+   through). On a full-circle lidar the last and first hits are successive too.
+6. **Passages.** Clusters are ordered by bearing in the path frame (the mean bearing of their
+   points; right to left). Each pair of neighbours is a candidate passage: its width is the
+   shortest distance between the two clusters, taken between their polylines (hits joined in
+   beam order) rather than between one point of each as eq. 30 does, and its waypoint is the
+   midpoint of that shortest segment.
+7. **Bottleneck.** The path line is y = 0, 0 < x < look_ahead_m. The bottleneck is the narrowest
+   candidate whose segment crosses the path line and is at least d_r' wide: the path must go
+   through it. Otherwise, if a cluster straddles the path line (an obstacle dead ahead), or the
+   only gaps the path crosses are narrower than d_r', the chosen passage is the widest candidate
+   (the formation detours via its waypoint). Candidates then also include the *side opening*
+   beside a dead-ahead cluster that has no neighbour on that side: the free lateral room
+   between the cluster's outermost point and the band edge (a lower bound: we do not look
+   farther aside), kept only if the straight line from the robot to its waypoint clears every
+   cluster. If no cluster is on the path line and none straddles it (clusters on one side only,
+   or none), the way is open: d_max = inf, waypoint None.
+8. **Blocked.** Obstacles on the path and no candidate at least d_r' wide: d_max is the widest
+   candidate (0.0 when there is none), and the formation must stop.
+9. **Scattered (eq. 32-33).** At least two clusters, every cluster's extent <= d_r', and each
+   cluster's gap to its nearest other cluster < D_Fmax (eq. 32's D_i, measured as nearest
+   neighbour so that posts at different ranges are not paired across the field), the way not
+   open and not blocked.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.distance import cdist, pdist
+from shapely.geometry import LineString, Point
+
+from swarm.kinematics import Pose2D, robot_to_world, world_to_robot
+from swarm.params import LidarSpec
+
+NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
+OPEN_SIDE = -1  # cluster index of the open side of a side opening (Passage.clusters)
+
+
+def _frozen(a: ArrayLike) -> NDArray[np.float64]:
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Cluster:
+    """One obstacle seen by the lidar: hit points (k, 2) [m] in the world frame, beam order."""
+
+    points: NDArray[np.float64]
+    extent_m: float  # largest distance between two of its points
+    centroid: NDArray[np.float64]  # (2,) [m]
+
+    @classmethod
+    def of(cls, points: ArrayLike) -> Cluster:
+        """Cluster of `points` with its extent and centroid.
+
+        >>> Cluster.of([[0, 0], [3, 4], [0, 4]]).extent_m
+        5.0
+        """
+        p = _frozen(np.reshape(points, (-1, 2)))
+        extent = float(pdist(p).max()) if len(p) > 1 else 0.0
+        return cls(points=p, extent_m=extent, centroid=_frozen(p.mean(axis=0)))
+
+
+@dataclass(frozen=True, eq=False)
+class Passage:
+    """A gap between two clusters (eq. 30): width [m], shortest segment a-b, its midpoint."""
+
+    width_m: float
+    a: NDArray[np.float64]  # (2,) world [m], end on clusters[0]
+    b: NDArray[np.float64]  # (2,) world [m], end on clusters[1] (band edge for OPEN_SIDE)
+    waypoint: NDArray[np.float64]  # (2,) world [m], midpoint of a-b
+    clusters: tuple[int, int]  # indices into PassageReport.clusters; OPEN_SIDE for an opening
+
+
+@dataclass(frozen=True, eq=False)
+class PassageReport:
+    """What the leader sees ahead: the bottleneck and the obstacle clusters (eq. 25-33)."""
+
+    d_max: float  # width of the bottleneck the path must pass [m]; inf when the way is open
+    waypoint: NDArray[np.float64] | None  # bottleneck midpoint (world), None when open
+    passage: Passage | None  # the bottleneck
+    passages: tuple[Passage, ...]  # all candidate passages considered
+    clusters: tuple[Cluster, ...]  # obstacle clusters in the look-ahead window, by bearing
+    scattered: bool  # eq. 32-33
+    blocked: bool  # obstacles ahead and no passage at least d_r' wide
+
+    @property
+    def open(self) -> bool:
+        """True when nothing ahead constrains the path (d_max = inf)."""
+        return math.isinf(self.d_max) and not self.blocked
+
+
+def scan_points(
+    pose: Pose2D, ranges: ArrayLike, spec: LidarSpec
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """World hit points (k, 2) [m] and their beam indices (k,) from a scan (eq. 1, 25-27).
+
+    Beams that hit nothing (non-finite, <= 0, or >= range_m - 1e-6) are dropped.
+
+    >>> spec = LidarSpec(beams=4, range_m=8.0)
+    >>> pts, idx = scan_points(Pose2D(1.0, 0.0, 0.0), [8.0, 8.0, 2.0, math.inf], spec)
+    >>> pts.round(9).tolist(), idx.tolist()
+    ([[3.0, 0.0]], [2])
+    """
+    r = np.asarray(ranges, dtype=float).reshape(-1)
+    if r.shape[0] != spec.beams:
+        raise ValueError(f"scan: expected {spec.beams} ranges (LidarSpec.beams), got {r.shape[0]}")
+    with np.errstate(invalid="ignore"):
+        hit = np.isfinite(r) & (r > 0.0) & (r < spec.range_m - NO_HIT_EPS_M)
+    idx = np.flatnonzero(hit)
+    ang = spec.angles()[idx]
+    local = np.stack([r[idx] * np.cos(ang), r[idx] * np.sin(ang)], axis=-1)
+    return robot_to_world(pose, local).reshape(-1, 2), idx.astype(np.int64)
+
+
+def cluster_hits(
+    points: ArrayLike,
+    beam_index: ArrayLike,
+    gap_m: float,
+    beams: int,
+    full_circle: bool,
+) -> list[Cluster]:
+    """Consecutive-beam clustering (eq. 28-29): successive hits closer than gap_m [m] join.
+
+    Hits are taken in beam order (beam_index modulo `beams`); on a full circle the last and
+    the first hit are successive as well (wrap-around merge).
+
+    >>> pts = [[1, 0], [1, 0.1], [1, 3], [1, -0.05]]
+    >>> [len(c.points) for c in cluster_hits(pts, [0, 1, 5, 9], 0.5, 10, True)]
+    [3, 1]
+    >>> [len(c.points) for c in cluster_hits(pts, [0, 1, 5, 9], 0.5, 10, False)]
+    [2, 1, 1]
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    bi = np.asarray(beam_index, dtype=np.int64).reshape(-1)
+    if len(bi) != len(p):
+        raise ValueError(f"cluster_hits: {len(p)} points but {len(bi)} beam indices")
+    if len(p) == 0:
+        return []
+    order = np.argsort(np.mod(bi, beams), kind="stable")
+    p = p[order]
+    step = np.hypot(*np.diff(p, axis=0).T)
+    groups = np.split(np.arange(len(p)), np.flatnonzero(step >= gap_m) + 1)
+    if full_circle and len(groups) > 1 and math.dist(p[-1], p[0]) < gap_m:
+        groups = [np.concatenate([groups[-1], groups[0]]), *groups[1:-1]]
+    return [Cluster.of(p[g]) for g in groups]
+
+
+def _geometry(local: NDArray[np.float64]) -> shapely.Geometry:
+    return Point(local[0]) if len(local) == 1 else LineString(local)
+
+
+def _crossing_x(a: NDArray[np.float64], b: NDArray[np.float64]) -> float | None:
+    """x where segment a-b (path frame) crosses y = 0, or None if it does not."""
+    if a[1] * b[1] > 0 or a[1] == b[1]:
+        return None
+    return float(a[0] + (b[0] - a[0]) * a[1] / (a[1] - b[1]))
+
+
+def measure_passage(
+    pose: Pose2D,
+    ranges: ArrayLike,
+    spec: LidarSpec,
+    *,
+    heading_rad: float,
+    look_ahead_m: float,
+    robot_width_m: float,
+    formation_width_m: float,
+    band_m: float | None = None,
+    ignore_xy: ArrayLike | None = None,
+    ignore_radius_m: float = 0.0,
+) -> PassageReport:
+    """The bottleneck the path along `heading_rad` must pass, and the clusters ahead (eq. 25-33).
+
+    robot_width_m is d_r' and formation_width_m is D_Fmax; see the module docstring for the
+    rules. Two walls 3 m apart along the heading:
+
+    >>> spec = LidarSpec(beams=360, range_m=8.0)
+    >>> ang = spec.angles()
+    >>> with np.errstate(divide="ignore"):
+    ...     r = np.where(np.abs(np.sin(ang)) > 1e-9, 1.5 / np.abs(np.sin(ang)), np.inf)
+    >>> rep = measure_passage(Pose2D(0, 0, 0), np.minimum(r, 8.0), spec, heading_rad=0.0,
+    ...                       look_ahead_m=6.0, robot_width_m=1.0, formation_width_m=4.7)
+    >>> round(rep.d_max, 2), round(float(rep.waypoint[1]), 2), rep.blocked
+    (3.0, 0.0, False)
+    """
+    band = formation_width_m if band_m is None else band_m
+    pts, idx = scan_points(pose, ranges, spec)
+    if ignore_xy is not None and ignore_radius_m > 0 and len(pts):
+        others = np.asarray(ignore_xy, dtype=float).reshape(-1, 2)
+        if len(others):
+            far = (cdist(pts, others) > ignore_radius_m).all(axis=1)
+            pts, idx = pts[far], idx[far]
+    frame = Pose2D(pose.x, pose.y, heading_rad)
+    local = world_to_robot(frame, pts).reshape(-1, 2)
+    inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
+    full_circle = spec.fov_rad >= 2 * math.pi - 1e-9
+    raw = cluster_hits(pts[inside], idx[inside], robot_width_m, spec.beams, full_circle)
+
+    # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
+    locals_ = [world_to_robot(frame, c.points).reshape(-1, 2) for c in raw]
+    bearing = [float(np.arctan2(q[:, 1], q[:, 0]).mean()) for q in locals_]
+    order = np.argsort(bearing, kind="stable")
+    clusters = tuple(raw[i] for i in order)
+    locals_ = [locals_[i] for i in order]
+    geoms = [_geometry(q) for q in locals_]
+
+    def world(p: ArrayLike) -> NDArray[np.float64]:
+        return _frozen(robot_to_world(frame, np.asarray(p, dtype=float)))
+
+    def passage(a: ArrayLike, b: ArrayLike, ij: tuple[int, int]) -> Passage:
+        a_l, b_l = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        return Passage(
+            float(math.dist(a_l, b_l)), world(a_l), world(b_l), world((a_l + b_l) / 2), ij
+        )
+
+    neighbours: list[Passage] = []
+    crossing: list[Passage] = []
+    for i in range(len(clusters) - 1):
+        a_l, b_l = np.asarray(shapely.shortest_line(geoms[i], geoms[i + 1]).coords, dtype=float)
+        p = passage(a_l, b_l, (i, i + 1))
+        neighbours.append(p)
+        x = _crossing_x(a_l, b_l)
+        if x is not None and 0 < x < look_ahead_m:
+            crossing.append(p)
+
+    path_line = LineString([(0.0, 0.0), (look_ahead_m, 0.0)])
+    straddling = [i for i, g in enumerate(geoms) if g.intersects(path_line)]
+    passable = [p for p in crossing if p.width_m >= robot_width_m]
+    on_path = bool(crossing or straddling)
+
+    candidates = list(neighbours)
+    bottleneck: Passage | None = None
+    if passable:
+        bottleneck = min(passable, key=lambda p: p.width_m)
+    elif on_path:
+        candidates += _side_openings(locals_, geoms, straddling, band, robot_width_m, passage)
+        if candidates:
+            bottleneck = max(candidates, key=lambda p: p.width_m)
+    blocked = on_path and not any(p.width_m >= robot_width_m for p in candidates)
+
+    if not on_path:
+        d_max, waypoint, bottleneck = math.inf, None, None
+    elif blocked or bottleneck is None:
+        d_max, waypoint = (0.0 if bottleneck is None else bottleneck.width_m), None
+    else:
+        d_max, waypoint = bottleneck.width_m, bottleneck.waypoint
+
+    scattered = (
+        on_path
+        and not blocked
+        and len(clusters) >= 2
+        and all(c.extent_m <= robot_width_m for c in clusters)
+        and bool(np.all(_nearest_gaps(geoms) < formation_width_m))
+    )
+    return PassageReport(
+        d_max=d_max,
+        waypoint=waypoint,
+        passage=bottleneck,
+        passages=tuple(candidates),
+        clusters=clusters,
+        scattered=scattered,
+        blocked=blocked,
+    )
+
+
+def _nearest_gaps(geoms: list[shapely.Geometry]) -> NDArray[np.float64]:
+    """Distance [m] from each cluster to its nearest other cluster (eq. 32's D_i)."""
+    g = np.asarray(geoms, dtype=object)
+    d = shapely.distance(g[:, None], g[None, :]).astype(float)
+    np.fill_diagonal(d, np.inf)
+    return d.min(axis=1)
+
+
+def _side_openings(
+    locals_: list[NDArray[np.float64]],
+    geoms: list[shapely.Geometry],
+    straddling: list[int],
+    band: float,
+    robot_width_m: float,
+    passage: Callable[[ArrayLike, ArrayLike, tuple[int, int]], Passage],
+) -> list[Passage]:
+    """Openings beside the outermost dead-ahead clusters, bounded by the band edge."""
+    out: list[Passage] = []
+    if not straddling:
+        return out
+    n = len(geoms)
+    for i, side in ((straddling[0], -1.0), (straddling[-1], 1.0)):
+        if (side < 0 and i != 0) or (side > 0 and i != n - 1):
+            continue  # a neighbour on that side: the neighbour passage covers it
+        q = locals_[i]
+        k = int(np.argmin(q[:, 1])) if side < 0 else int(np.argmax(q[:, 1]))
+        a = q[k]
+        b = np.array([a[0], side * band])
+        if abs(b[1] - a[1]) < robot_width_m:
+            continue
+        sight = LineString([(0.0, 0.0), tuple((a + b) / 2)])
+        if any(g.intersects(sight) for g in geoms):
+            continue
+        out.append(passage(a, b, (i, OPEN_SIDE)))
+    return out

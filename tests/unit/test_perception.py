@@ -1,0 +1,270 @@
+"""Passable width from synthetic lidar scans (eq. 25-33): scenes built from shapely geometry."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString, Point, box
+from shapely.ops import unary_union
+
+from swarm.formation import formation_width, library_shape
+from swarm.kinematics import Pose2D, robot_to_world
+from swarm.params import LidarSpec
+from swarm.perception import (
+    OPEN_SIDE,
+    Cluster,
+    cluster_hits,
+    measure_passage,
+    scan_points,
+)
+
+SPEC = LidarSpec(beams=360, range_m=8.0)
+D_R = 1.0  # d_r' = 0.4 + 2 * 0.3 [m]
+D_FMAX = formation_width(library_shape("triangle", 5, 1.3), D_R)  # 4.677 [m]
+BEAM_RES_M = SPEC.range_m * 2 * math.pi / SPEC.beams  # [m] beam spacing at full range
+
+
+def beam_gap_m(range_m: float) -> float:
+    """Largest error [m] of a gap between two obstacle *ends* at range_m: one beam per end."""
+    return 2 * range_m * 2 * math.pi / SPEC.beams
+
+
+def cast(pose: Pose2D, obstacles, spec: LidarSpec = SPEC) -> np.ndarray:
+    """Ranges [m] of every beam against shapely `obstacles` (range_m when nothing is hit)."""
+    world = unary_union(obstacles)
+    ang = spec.angles() + pose.theta
+    ends = np.stack(
+        [pose.x + spec.range_m * np.cos(ang), pose.y + spec.range_m * np.sin(ang)], axis=-1
+    )
+    rays = shapely.linestrings([[(pose.x, pose.y), (float(e[0]), float(e[1]))] for e in ends])
+    hits = shapely.intersection(rays, world)
+    r = shapely.distance(Point(pose.x, pose.y), hits)
+    return np.where(shapely.is_empty(hits), spec.range_m, np.minimum(r, spec.range_m))
+
+
+def in_frame(pose: Pose2D, geoms):
+    """Geometries given in `pose`'s frame, placed in the world."""
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    return [shapely.affinity.affine_transform(g, [c, -s, s, c, pose.x, pose.y]) for g in geoms]
+
+
+def measure(pose: Pose2D, obstacles, heading_rad: float | None = None, **kw):
+    args = dict(
+        heading_rad=pose.theta if heading_rad is None else heading_rad,
+        look_ahead_m=6.0,
+        robot_width_m=D_R,
+        formation_width_m=D_FMAX,
+    )
+    args.update(kw)
+    return measure_passage(pose, cast(pose, obstacles), SPEC, **args)
+
+
+def corridor(width_m: float, length_m: float = 20.0):
+    half = width_m / 2
+    return [
+        LineString([(-2, half), (length_m, half)]),
+        LineString([(-2, -half), (length_m, -half)]),
+    ]
+
+
+# -- scan_points / cluster_hits ---------------------------------------------------------------
+
+
+def test_scan_points_drops_beams_that_hit_nothing():
+    spec = LidarSpec(beams=4, range_m=8.0)
+    ranges = [8.0, np.nan, 2.0, 8.0 - 1e-9]
+    pts, idx = scan_points(Pose2D(1.0, 1.0, math.pi / 2), ranges, spec)
+    assert idx.tolist() == [2]
+    np.testing.assert_allclose(pts, [[1.0, 3.0]], atol=1e-12)
+
+
+def test_scan_points_rejects_wrong_beam_count():
+    with pytest.raises(ValueError, match="expected 360 ranges"):
+        scan_points(Pose2D(0, 0, 0), np.ones(10), SPEC)
+
+
+def test_cluster_hits_splits_at_gap_and_merges_around_the_seam():
+    pts = np.array([[0.0, -1.0], [0.0, -0.9], [5.0, 0.0], [5.0, 0.5], [0.0, -1.2]])
+    idx = np.array([0, 1, 100, 101, 359])
+    full = cluster_hits(pts, idx, 0.6, 360, full_circle=True)
+    assert [len(c.points) for c in full] == [3, 2]
+    np.testing.assert_allclose(full[0].points[0], [0.0, -1.2])  # beam 359 leads the merge
+    assert full[0].extent_m == pytest.approx(0.3)
+    np.testing.assert_allclose(full[1].centroid, [5.0, 0.25])
+    fan = cluster_hits(pts, idx, 0.6, 360, full_circle=False)
+    assert [len(c.points) for c in fan] == [2, 2, 1]
+    assert cluster_hits(np.empty((0, 2)), np.empty(0, int), 0.6, 360, True) == []
+
+
+def test_cluster_is_immutable():
+    c = Cluster.of([[0, 0], [1, 0]])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.extent_m = 3.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        c.points[0, 0] = 9.0
+
+
+# -- measure_passage ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "pose, turn",
+    [(Pose2D(0.0, 0.0, 0.0), 0.0), (Pose2D(2.0, -3.0, 0.7), 0.0), (Pose2D(1.0, 1.0, -2.0), 0.9)],
+)
+def test_two_parallel_walls_give_their_spacing(pose, turn):
+    # Corridor along the path direction pose.theta; the robot itself may look elsewhere (turn).
+    path = pose.theta
+    walls = in_frame(Pose2D(pose.x, pose.y, path), corridor(3.0))
+    robot = Pose2D(pose.x, pose.y, path + turn)
+    rep = measure(robot, walls, heading_rad=path)
+    assert rep.d_max == pytest.approx(3.0, abs=BEAM_RES_M)
+    assert not rep.blocked and not rep.scattered
+    # waypoint on the centre line of the corridor, ahead of the robot
+    c, s = math.cos(path), math.sin(path)
+    dx, dy = rep.waypoint[0] - pose.x, rep.waypoint[1] - pose.y
+    assert -s * dx + c * dy == pytest.approx(0.0, abs=0.05)
+    assert 0.0 <= c * dx + s * dy < 6.0
+    assert len(rep.clusters) == 2 and rep.passage is rep.passages[0]
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    x=st.floats(-20, 20),
+    y=st.floats(-20, 20),
+    theta=st.floats(-math.pi, math.pi),
+    width=st.floats(1.2, 4.5),
+)
+def test_corridor_width_is_invariant_to_placement(x, y, theta, width):
+    pose = Pose2D(x, y, theta)
+    rep = measure(pose, in_frame(pose, corridor(width)))
+    assert rep.d_max == pytest.approx(width, abs=BEAM_RES_M)
+
+
+def test_wide_corridor_is_bounded_by_its_walls_not_the_band():
+    rep = measure(Pose2D(0, 0, 0), corridor(7.0))  # walls at |y| = 3.5 < band 4.677
+    assert rep.d_max == pytest.approx(7.0, abs=BEAM_RES_M)
+
+
+@pytest.mark.parametrize("value", [8.0, math.inf, math.nan])
+def test_scan_with_no_hits_is_open(value):
+    rep = measure_passage(
+        Pose2D(0, 0, 0),
+        np.full(SPEC.beams, value),
+        SPEC,
+        heading_rad=0.0,
+        look_ahead_m=6.0,
+        robot_width_m=D_R,
+        formation_width_m=D_FMAX,
+    )
+    assert math.isinf(rep.d_max) and rep.waypoint is None and rep.passage is None
+    assert rep.clusters == () and rep.passages == ()
+    assert not rep.blocked and not rep.scattered and rep.open
+
+
+def test_obstacles_on_one_side_leave_the_way_open():
+    rep = measure(Pose2D(0, 0, 0), [LineString([(0, 1.5), (10, 1.5)]), Point(3, 2.5).buffer(0.3)])
+    assert math.isinf(rep.d_max) and rep.waypoint is None and not rep.blocked
+    assert len(rep.clusters) >= 1
+
+
+def test_obstacles_behind_or_beyond_the_band_are_ignored():
+    obstacles = [*corridor(3.0, length_m=-0.5), *corridor(12.0)]  # behind; |y| = 6 > band
+    rep = measure(Pose2D(0, 0, 0), obstacles)
+    assert math.isinf(rep.d_max) and rep.clusters == ()
+
+
+def test_field_of_small_posts_is_scattered():
+    posts = [Point(x, y).buffer(0.15) for x in (2.0, 4.0, 6.0) for y in (-3.0, -1.0, 1.0, 3.0)]
+    rep = measure(Pose2D(0, 0, 0), posts, look_ahead_m=7.0)
+    assert rep.scattered and not rep.blocked
+    assert len(rep.clusters) >= 6
+    assert all(c.extent_m <= 0.3 + 1e-9 <= D_R for c in rep.clusters)
+    # the path crosses the gap between the posts at (x, +-1): 2 - 2 * 0.15 = 1.7 m
+    assert 1.7 - 1e-6 <= rep.d_max <= 1.7 + beam_gap_m(6.0)
+    assert abs(rep.waypoint[1]) < 0.1
+
+
+def test_few_wide_obstacles_are_not_scattered():
+    rep = measure(Pose2D(0, 0, 0), [box(3, 0.8, 5, 3), box(3, -3, 5, -0.8)])
+    assert not rep.scattered
+    assert rep.d_max == pytest.approx(1.6, abs=0.02)
+
+
+def test_followers_are_not_obstacles():
+    followers = [Point(0.6, 1.0).buffer(0.2), Point(1.2, -1.1).buffer(0.2), Point(-1.3, 0)]
+    seen = measure(Pose2D(0, 0, 0), followers)
+    assert math.isfinite(seen.d_max)  # taken for a narrow gap when not told
+    rep = measure(
+        Pose2D(0, 0, 0),
+        followers,
+        ignore_xy=np.array([[0.6, 1.0], [1.2, -1.1], [-1.3, 0.0]]),
+        ignore_radius_m=0.4,
+    )
+    assert math.isinf(rep.d_max) and rep.clusters == () and not rep.blocked
+
+
+def test_ignore_keeps_real_obstacles():
+    walls = corridor(3.0)
+    rep = measure(
+        Pose2D(0, 0, 0),
+        [*walls, Point(1.0, 0.0).buffer(0.2)],
+        ignore_xy=[[1.0, 0.0]],
+        ignore_radius_m=0.4,
+    )
+    assert rep.d_max == pytest.approx(3.0, abs=BEAM_RES_M)
+
+
+def test_obstacle_dead_ahead_detours_through_the_wider_gap():
+    # corridor 6 m wide, a box across y in [-1.0, 0.3] at x in [4, 5]: gaps 2.7 m (left), 2.0 m
+    scene = [*corridor(6.0), box(4.0, -1.0, 5.0, 0.3)]
+    rep = measure(Pose2D(0, 0, 0), scene)
+    assert not rep.blocked
+    assert rep.d_max == pytest.approx(2.7, abs=0.05)
+    assert rep.waypoint[1] == pytest.approx((0.3 + 3.0) / 2, abs=0.1)  # off-centre, left
+    widths = sorted(p.width_m for p in rep.passages)
+    assert widths == pytest.approx([2.0, 2.7], abs=0.05)
+
+
+def test_lone_obstacle_dead_ahead_detours_beside_it():
+    rep = measure(Pose2D(0, 0, 0), [box(4.0, -1.0, 5.0, 0.3)])
+    assert not rep.blocked and math.isfinite(rep.d_max)
+    assert rep.passage.clusters[1] == OPEN_SIDE
+    assert rep.d_max == pytest.approx(D_FMAX - 0.3, abs=0.05)  # to the band edge, a lower bound
+    assert rep.waypoint[1] > 0.3 + D_R / 2
+
+
+def test_dead_end_is_blocked():
+    u_turn = [*corridor(3.0, length_m=5.0), LineString([(5.0, -1.5), (5.0, 1.5)])]
+    rep = measure(Pose2D(0, 0, 0), u_turn)
+    assert rep.blocked and rep.waypoint is None and rep.d_max < D_R
+
+
+def test_wall_with_a_gap_narrower_than_a_robot_is_blocked():
+    wall = [LineString([(4.0, -10.0), (4.0, -0.3)]), LineString([(4.0, 0.3), (4.0, 10.0)])]
+    rep = measure(Pose2D(0, 0, 0), wall)
+    assert rep.blocked and rep.d_max < D_R and not rep.scattered
+
+
+def test_wall_with_an_off_path_gap_detours_through_it():
+    wall = [LineString([(4.0, -10.0), (4.0, 1.0)]), LineString([(4.0, 2.5), (4.0, 10.0)])]
+    rep = measure(Pose2D(0, 0, 0), wall)
+    assert not rep.blocked
+    assert 1.5 - 1e-6 <= rep.d_max <= 1.5 + beam_gap_m(4.8)
+    np.testing.assert_allclose(rep.waypoint, [4.0, 1.75], atol=0.1)
+
+
+def test_passage_points_are_in_the_world_frame():
+    pose = Pose2D(10.0, 5.0, math.pi / 2)
+    walls = in_frame(pose, corridor(3.0))
+    rep = measure(pose, walls)
+    a, b = rep.passage.a, rep.passage.b
+    assert math.dist(a, b) == pytest.approx(rep.d_max)
+    np.testing.assert_allclose((a + b) / 2, rep.waypoint)
+    assert sorted([a[0], b[0]]) == pytest.approx([8.5, 11.5], abs=1e-6)
+    assert robot_to_world(pose, [0.0, 0.0]).tolist() == [10.0, 5.0]
