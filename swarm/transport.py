@@ -1,0 +1,278 @@
+"""Zenoh session factory and the shared transport flags (DESIGN.md §8, §9).
+
+The only module of `swarm/` that imports zenoh. Every process builds its session with
+`open_session(options_from_args(args))` inside a `with` block, so that callbacks never keep
+Python from exiting (DESIGN.md §9).
+
+Discovery on one machine (`local_options`): peer mode, multicast off, the world listens on
+``tcp/127.0.0.1:<port>`` and every robot connects only to it and listens on
+``tcp/127.0.0.1:0``. Robots still reach each other directly: zenoh's gossip scouting (enabled
+by default in peer mode, ``scouting/gossip/enabled``) tells each new peer the locators of the
+peers the world already knows, and it connects to them; once connected, robots keep exchanging
+data even if the world goes away. With gossip disabled the world does not forward between
+peers and robots do not hear each other (measured with eclipse-zenoh 1.10.2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import socket
+from dataclasses import dataclass
+
+import zenoh
+
+from swarm.keys import validate_swarm_id
+
+MODES = ("peer", "client", "router")
+LEASE_MS_MIN = 100  # [ms] shorter leases make healthy links time out
+LEASE_MS_MAX = 3_600_000  # [ms]
+
+# <protocol>/<address>[?<metadata>][#<config>] (zenoh's endpoint syntax)
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^?#]+)(\?[^#]*)?(#.*)?$")
+_HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+_HOST_PORT = re.compile(r"^(?P<host>\[[0-9A-Fa-f:.%a-zA-Z0-9]+\]|[^:\[\]]+):(?P<port>\d{1,5})$")
+
+
+class TransportConfigError(ValueError):
+    """Invalid transport options; the one-line message names the flag."""
+
+
+class TransportError(RuntimeError):
+    """A zenoh session could not be opened (for example: the listen port is taken)."""
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """Transport options shared by every process (DESIGN.md §8).
+
+    Empty `connect`/`listen` and None values leave the config file's (or zenoh's default)
+    setting alone; `mode` is always applied.
+    """
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+    swarm_id: str = "default"
+    lease_ms: int | None = None  # [ms] transport/link/tx/lease: liveliness detection time
+    multicast: bool | None = None  # scouting/multicast/enabled; None = zenoh default
+    multicast_interface: str | None = None  # e.g. "127.0.0.1" for loopback (DESIGN.md §9)
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the shared zenoh flags to `parser` (read them back with `options_from_args`)."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--mode",
+        choices=MODES,
+        default=None,
+        help="zenoh mode (default: the config file's, else peer)",
+    )
+    g.add_argument("--zenoh-config", metavar="FILE.json5", default=None, help="zenoh config file")
+    g.add_argument("--swarm-id", metavar="ID", default="default", help="swarm id (key prefix)")
+    g.add_argument(
+        "--lease-ms",
+        metavar="MS",
+        type=int,
+        default=None,
+        help="transport lease [ms]: how fast a frozen or cut-off process is declared lost",
+    )
+    g.add_argument(
+        "--no-multicast", action="store_true", default=False, help="disable multicast scouting"
+    )
+    g.add_argument(
+        "--multicast-interface",
+        metavar="IFACE",
+        default=None,
+        help="interface for multicast scouting (127.0.0.1 for loopback)",
+    )
+
+
+def _one_line(e: BaseException) -> str:
+    """A zenoh error as one line, without the Rust source location."""
+    text = str(e)
+    loc = re.search(r"-->\s*(\d+):(\d+)", text)  # json5 syntax error (pest)
+    msg = re.search(r"^\s*=\s*(.+)$", text, re.MULTILINE)
+    if loc and msg:
+        text = f"line {loc.group(1)}, column {loc.group(2)}: {msg.group(1)}"
+    serde = re.search(r'msg: "(.*?)", location: Some\(Location \{ line: (\d+), column: (\d+)', text)
+    if serde:  # serde error: unknown field, wrong value...
+        text = f"line {serde.group(2)}, column {serde.group(3)}: {serde.group(1)}"
+    text = re.sub(r"\s+at\s+\S+\.rs:\d+\.?", "", text)
+    text = " ".join(text.split())
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def validate_endpoint(endpoint: object, flag: str) -> str:
+    """Return `endpoint` if it is a zenoh endpoint like tcp/127.0.0.1:7447, else raise."""
+    hint = "expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+    if not isinstance(endpoint, str) or not endpoint:
+        raise TransportConfigError(f"{flag}: invalid endpoint {endpoint!r}: {hint}")
+    m = _ENDPOINT.match(endpoint)
+    if not m:
+        raise TransportConfigError(f"{flag}: invalid endpoint {endpoint!r}: {hint}")
+    if m["proto"] in _HOST_PORT_PROTOCOLS:
+        hp = _HOST_PORT.match(m["addr"])
+        if not hp:
+            raise TransportConfigError(
+                f"{flag}: invalid endpoint {endpoint!r}: expected {m['proto']}/<host>:<port>"
+            )
+        if int(hp["port"]) > 65535:
+            raise TransportConfigError(
+                f"{flag}: invalid endpoint {endpoint!r}: port must be 0..65535"
+            )
+    try:  # zenoh's own parser has the last word
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([endpoint]))
+    except zenoh.ZError as e:
+        raise TransportConfigError(
+            f"{flag}: invalid endpoint {endpoint!r}: {_one_line(e)}"
+        ) from None
+    return endpoint
+
+
+def _load_config_file(path: str) -> zenoh.Config:
+    if not os.path.isfile(path):
+        raise TransportConfigError(f"--zenoh-config: no such file: {path}")
+    try:
+        return zenoh.Config.from_file(path)
+    except zenoh.ZError as e:
+        raise TransportConfigError(f"--zenoh-config {path}: {_one_line(e)}") from None
+
+
+def options_from_args(args: argparse.Namespace) -> ZenohOptions:
+    """Validated `ZenohOptions` from flags added by `add_zenoh_arguments`.
+
+    Raises TransportConfigError with a one-line message naming the flag.
+    """
+    config_file = getattr(args, "zenoh_config", None)
+    mode = getattr(args, "mode", None)
+    if config_file is not None:
+        conf = _load_config_file(config_file)
+        if mode is None:
+            mode = json.loads(conf.get_json("mode")) or "peer"
+    mode = mode or "peer"
+    if mode not in MODES:
+        raise TransportConfigError(f"--mode: expected one of {', '.join(MODES)}, got {mode!r}")
+    connect = tuple(validate_endpoint(e, "--connect") for e in getattr(args, "connect", []) or [])
+    listen = tuple(validate_endpoint(e, "--listen") for e in getattr(args, "listen", []) or [])
+    swarm_id = getattr(args, "swarm_id", "default")
+    try:
+        validate_swarm_id(swarm_id)
+    except ValueError as e:
+        raise TransportConfigError(f"--swarm-id: {e}") from None
+    lease_ms = getattr(args, "lease_ms", None)
+    if lease_ms is not None and (
+        isinstance(lease_ms, bool)
+        or not isinstance(lease_ms, int)
+        or not LEASE_MS_MIN <= lease_ms <= LEASE_MS_MAX
+    ):
+        raise TransportConfigError(
+            f"--lease-ms: expected an integer in {LEASE_MS_MIN}..{LEASE_MS_MAX} [ms], "
+            f"got {lease_ms!r}"
+        )
+    no_multicast = bool(getattr(args, "no_multicast", False))
+    iface = getattr(args, "multicast_interface", None)
+    if iface is not None and (not isinstance(iface, str) or not iface.strip()):
+        raise TransportConfigError(f"--multicast-interface: expected an interface, got {iface!r}")
+    if no_multicast and iface is not None:
+        raise TransportConfigError(
+            "--multicast-interface: makes no sense together with --no-multicast"
+        )
+    return ZenohOptions(
+        mode=mode,
+        connect=connect,
+        listen=listen,
+        config_file=config_file,
+        swarm_id=swarm_id,
+        lease_ms=lease_ms,
+        multicast=False if no_multicast else None,
+        multicast_interface=iface,
+    )
+
+
+def make_config(opts: ZenohOptions) -> zenoh.Config:
+    """zenoh.Config: the config file (if any), then the explicit options on top.
+
+    Keys: mode, connect/endpoints, listen/endpoints, scouting/multicast/enabled,
+    scouting/multicast/interface, transport/link/tx/lease [ms].
+    """
+    conf = _load_config_file(opts.config_file) if opts.config_file else zenoh.Config()
+    settings: list[tuple[str, str, object]] = [("mode", "--mode", opts.mode)]
+    if opts.connect:
+        settings.append(("connect/endpoints", "--connect", list(opts.connect)))
+    if opts.listen:
+        settings.append(("listen/endpoints", "--listen", list(opts.listen)))
+    if opts.multicast is not None:
+        settings.append(("scouting/multicast/enabled", "--no-multicast", opts.multicast))
+    if opts.multicast_interface is not None:
+        settings.append(
+            ("scouting/multicast/interface", "--multicast-interface", opts.multicast_interface)
+        )
+    if opts.lease_ms is not None:
+        settings.append(("transport/link/tx/lease", "--lease-ms", opts.lease_ms))
+    for key, flag, value in settings:
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as e:
+            raise TransportConfigError(
+                f"{flag}: {value!r} rejected by zenoh: {_one_line(e)}"
+            ) from None
+    return conf
+
+
+def open_session(opts: ZenohOptions) -> zenoh.Session:
+    """Open a zenoh session; use it as ``with open_session(opts) as session:``.
+
+    Raises TransportConfigError for bad options, TransportError when zenoh cannot open.
+    """
+    conf = make_config(opts)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as e:
+        raise TransportError(
+            f"cannot open zenoh session (mode {opts.mode}, listen {list(opts.listen)}, "
+            f"connect {list(opts.connect)}): {_one_line(e)}"
+        ) from None
+
+
+def local_options(
+    port: int, *, listen: bool, swarm_id: str = "default", lease_ms: int = 1000
+) -> ZenohOptions:
+    """Options of `swarm up` on one machine (loopback only, no multicast, no router).
+
+    The world (`listen=True`) listens on tcp/127.0.0.1:<port>; a robot connects to it and
+    listens on an ephemeral loopback port, which gossip scouting hands to the other robots.
+    """
+    endpoint = f"tcp/127.0.0.1:{int(port)}"
+    return ZenohOptions(
+        mode="peer",
+        connect=() if listen else (endpoint,),
+        listen=(endpoint,) if listen else ("tcp/127.0.0.1:0",),
+        swarm_id=validate_swarm_id(swarm_id),
+        lease_ms=lease_ms,
+        multicast=False,
+    )
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (bind to port 0, read it, close)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

@@ -1,0 +1,227 @@
+"""Transport flags and real zenoh sessions over loopback (DESIGN.md §8, §9)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from swarm.transport import (
+    TransportConfigError,
+    ZenohOptions,
+    add_zenoh_arguments,
+    free_tcp_port,
+    local_options,
+    make_config,
+    open_session,
+    options_from_args,
+)
+
+TIMEOUT_S = 10.0
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_zenoh_arguments(p)
+    return p.parse_args(argv)
+
+
+# -- flags ------------------------------------------------------------------------------------
+
+
+def test_defaults_give_a_plain_peer() -> None:
+    assert options_from_args(parse([])) == ZenohOptions()
+
+
+def test_flags_become_options() -> None:
+    opts = options_from_args(
+        parse(
+            [
+                "--connect", "tcp/10.0.0.1:7447",
+                "--connect", "tcp/[::1]:7448",
+                "--listen", "tcp/127.0.0.1:0",
+                "--mode", "client",
+                "--swarm-id", "lab",
+                "--lease-ms", "1000",
+                "--no-multicast",
+            ]
+        )
+    )  # fmt: skip
+    assert opts == ZenohOptions(
+        mode="client",
+        connect=("tcp/10.0.0.1:7447", "tcp/[::1]:7448"),
+        listen=("tcp/127.0.0.1:0",),
+        swarm_id="lab",
+        lease_ms=1000,
+        multicast=False,
+    )
+
+
+@pytest.fixture
+def bad_config(tmp_path: Path) -> str:
+    p = tmp_path / "bad.json5"
+    p.write_text('{ mode: "peer", ')
+    return str(p)
+
+
+@pytest.fixture
+def unknown_key_config(tmp_path: Path) -> str:
+    p = tmp_path / "unknown.json5"
+    p.write_text("{ banana: 1 }")
+    return str(p)
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["--connect", "127.0.0.1:7447"], "--connect"),
+        (["--connect", "tcp/127.0.0.1"], "--connect"),
+        (["--connect", "tcp/127.0.0.1:99999"], "--connect"),
+        (["--listen", "nonsense"], "--listen"),
+        (["--listen", ""], "--listen"),
+        (["--zenoh-config", "/nonexistent/zenoh.json5"], "--zenoh-config"),
+        (["--zenoh-config", "BAD"], "--zenoh-config"),
+        (["--zenoh-config", "UNKNOWN"], "--zenoh-config"),
+        (["--swarm-id", "a/b"], "--swarm-id"),
+        (["--swarm-id", ""], "--swarm-id"),
+        (["--lease-ms", "0"], "--lease-ms"),
+        (["--no-multicast", "--multicast-interface", "lo"], "--multicast-interface"),
+    ],
+)
+def test_bad_flags_give_one_line_errors_naming_the_flag(
+    argv: list[str], flag: str, bad_config: str, unknown_key_config: str
+) -> None:
+    argv = [{"BAD": bad_config, "UNKNOWN": unknown_key_config}.get(a, a) for a in argv]
+    with pytest.raises(TransportConfigError) as err:
+        options_from_args(parse(argv))
+    msg = str(err.value)
+    assert msg.startswith(flag), msg
+    assert "\n" not in msg and len(msg) < 400, msg
+    assert ".rs:" not in msg, msg  # no Rust source locations
+
+
+def test_bad_mode_in_a_namespace_is_rejected() -> None:
+    with pytest.raises(TransportConfigError, match=r"^--mode"):
+        options_from_args(argparse.Namespace(mode="server"))
+
+
+def test_config_file_mode_is_kept_unless_mode_is_given(tmp_path: Path) -> None:
+    p = tmp_path / "client.json5"
+    p.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7447"] } }')
+    assert options_from_args(parse(["--zenoh-config", str(p)])).mode == "client"
+    assert options_from_args(parse(["--zenoh-config", str(p), "--mode", "peer"])).mode == "peer"
+
+
+def test_make_config_applies_options_over_the_file(tmp_path: Path) -> None:
+    p = tmp_path / "z.json5"
+    p.write_text('{ mode: "peer", connect: { endpoints: ["tcp/127.0.0.1:1"] } }')
+    conf = make_config(
+        ZenohOptions(
+            config_file=str(p),
+            listen=("tcp/127.0.0.1:0",),
+            lease_ms=1000,
+            multicast_interface="127.0.0.1",
+        )
+    )
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:1"]  # from the file
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 1000
+    assert json.loads(conf.get_json("scouting/multicast/interface")) == "127.0.0.1"
+
+
+def test_local_options_are_loopback_peers_without_multicast() -> None:
+    world = local_options(7447, listen=True)
+    robot = local_options(7447, listen=False, lease_ms=500)
+    assert world.listen == ("tcp/127.0.0.1:7447",) and world.connect == ()
+    assert robot.connect == ("tcp/127.0.0.1:7447",)
+    assert robot.listen == ("tcp/127.0.0.1:0",)
+    assert world.multicast is False and robot.multicast is False
+    assert world.mode == robot.mode == "peer"
+    assert robot.lease_ms == 500
+    conf = make_config(robot)
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+
+
+def test_free_tcp_port_is_a_port() -> None:
+    assert 1024 <= free_tcp_port() <= 65535
+
+
+# -- real sessions ------------------------------------------------------------------------------
+
+
+def put_until(pub: zenoh.Publisher, payload: bytes, done: threading.Event) -> bool:
+    """Publish until `done` is set (discovery is asynchronous) or the timeout expires."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while time.monotonic() < deadline:
+        pub.put(payload)
+        if done.wait(0.05):
+            return True
+    return False
+
+
+@pytest.mark.integration
+def test_put_reaches_subscriber_between_world_and_robot() -> None:
+    port = free_tcp_port()
+    got: queue.Queue[bytes] = queue.Queue()
+    done = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        got.put(sample.payload.to_bytes())
+        done.set()
+
+    with (
+        open_session(local_options(port, listen=True)) as world,
+        open_session(local_options(port, listen=False)) as robot,
+    ):
+        world.declare_subscriber("swarm/test/robot/1/cmd", on_sample)
+        pub = robot.declare_publisher(
+            "swarm/test/robot/1/cmd", congestion_control=zenoh.CongestionControl.DROP
+        )
+        assert put_until(pub, b"hello", done)
+        assert got.get(timeout=1) == b"hello"
+
+
+@pytest.mark.integration
+def test_robots_hear_each_other_through_gossip_and_after_the_world_left() -> None:
+    port = free_tcp_port()
+    done = threading.Event()
+    with (
+        open_session(local_options(port, listen=True)) as world,
+        open_session(local_options(port, listen=False)) as r1,
+        open_session(local_options(port, listen=False)) as r2,
+    ):
+        r2.declare_subscriber("swarm/test/robot/1/pose", lambda s: done.set())
+        pub = r1.declare_publisher("swarm/test/robot/1/pose")
+        assert put_until(pub, b"pose", done)
+        # the robots are directly connected: they do not need the world any more
+        world.close()
+        done.clear()
+        assert put_until(pub, b"pose", done)
+
+
+@pytest.mark.integration
+def test_liveliness_token_is_seen_and_its_delete_arrives_after_undeclare() -> None:
+    port = free_tcp_port()
+    samples: queue.Queue[tuple[str, zenoh.SampleKind]] = queue.Queue()
+
+    def on_change(sample: zenoh.Sample) -> None:
+        samples.put((str(sample.key_expr), sample.kind))
+
+    with (
+        open_session(local_options(port, listen=True)) as world,
+        open_session(local_options(port, listen=False)) as robot,
+    ):
+        token = robot.liveliness().declare_token("swarm/test/robot/3/alive")
+        world.liveliness().declare_subscriber("swarm/test/robot/*/alive", on_change, history=True)
+        assert samples.get(timeout=TIMEOUT_S) == ("swarm/test/robot/3/alive", zenoh.SampleKind.PUT)
+        token.undeclare()
+        assert samples.get(timeout=TIMEOUT_S) == (
+            "swarm/test/robot/3/alive",
+            zenoh.SampleKind.DELETE,
+        )
