@@ -270,12 +270,19 @@ def measure_passage(
     else:
         d_max, waypoint = bottleneck.width_m, bottleneck.waypoint
 
+    # Eq. 32-33 judge the obstacles that constrain the formation: those on either side of a
+    # gap narrower than D_Fmax, and any dead ahead. A long wall beside the path whose gap to
+    # the field is wider than the formation does not make a post field "not scattered".
+    constraining = sorted(
+        {i for p in neighbours if p.width_m < formation_width_m for i in p.clusters}
+        | set(straddling)
+    )
     scattered = (
         on_path
         and not blocked
-        and len(clusters) >= 2
-        and all(c.extent_m <= robot_width_m for c in clusters)
-        and bool(np.all(_nearest_gaps(geoms) < formation_width_m))
+        and len(constraining) >= 2
+        and all(clusters[i].extent_m <= robot_width_m for i in constraining)
+        and bool(np.all(_nearest_gaps([geoms[i] for i in constraining]) < formation_width_m))
     )
     return PassageReport(
         d_max=d_max,

@@ -1,0 +1,122 @@
+"""Local obstacle avoidance from the robot's own lidar (the layer that carries σ = 3).
+
+A small dynamic window: if the commanded twist keeps the body clear over a short horizon it is
+used unchanged; otherwise candidate twists are rolled out along exact arcs (eq. 2) and the one
+that ends nearest the goal point while staying clear wins. Pure numpy, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.kinematics import Twist
+
+_V_FRACTIONS = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
+STALL_PRICE_M = 0.5  # [m] what standing still costs, in metres of progress, far from the goal
+
+
+@dataclass(frozen=True)
+class AvoidanceParams:
+    body_radius_m: float  # d_r / 2
+    margin_m: float  # clearance kept beyond the body [m]
+    v_max: float  # [m/s]
+    w_max: float  # [rad/s]
+    horizon_s: float = 1.5
+    steps: int = 8
+    omega_samples: int = 15
+
+
+def arc_rollout(v: NDArray, w: NDArray, horizon_s: float, steps: int) -> NDArray[np.float64]:
+    """Robot-frame positions (K, steps, 2) of twists (v, w) held for horizon_s (exact arcs)."""
+    t = np.linspace(horizon_s / steps, horizon_s, steps)[None, :]
+    v = v[:, None]
+    w = w[:, None]
+    th = w * t
+    small = np.abs(w) < 1e-9
+    safe_w = np.where(small, 1.0, w)
+    x = np.where(small, v * t, v * np.sin(th) / safe_w)
+    y = np.where(small, 0.0, v * (1.0 - np.cos(th)) / safe_w)
+    return np.stack([x, y], axis=-1)
+
+
+def clearance_along(paths: NDArray, points: NDArray) -> NDArray[np.float64]:
+    """Smallest distance from each rolled-out path (K, T, 2) to any obstacle point (P, 2)."""
+    if len(points) == 0:
+        return np.full(paths.shape[0], np.inf)
+    d = paths[:, :, None, :] - points[None, None, :, :]
+    return np.sqrt(np.min(np.einsum("ktpi,ktpi->ktp", d, d), axis=(1, 2)))
+
+
+def avoid(
+    cmd: Twist,
+    goal_robot: NDArray[np.float64] | None,
+    obstacles_robot: NDArray[np.float64],
+    p: AvoidanceParams,
+) -> tuple[Twist, bool]:
+    """Safe twist near `cmd`; returns (twist, whether avoidance changed it).
+
+    goal_robot: where the robot wants to be, in its own frame (None: keep cmd's direction).
+    obstacles_robot: obstacle points (P, 2) in the robot frame (lidar hits, neighbours).
+    """
+    need = p.body_radius_m + p.margin_m
+    reach = p.v_max * p.horizon_s + need
+    pts = np.asarray(obstacles_robot, dtype=float).reshape(-1, 2)
+    if len(pts):
+        pts = pts[np.einsum("pi,pi->p", pts, pts) < reach * reach]
+    if len(pts) == 0:
+        return cmd, False
+    nominal = arc_rollout(np.array([cmd.v]), np.array([cmd.omega]), p.horizon_s, p.steps)
+    now_clear = float(np.sqrt(np.min(np.einsum("pi,pi->p", pts, pts))))
+    if clearance_along(nominal, pts)[0] >= need:
+        return cmd, False
+    vs = np.repeat(_V_FRACTIONS * max(cmd.v, 0.3 * p.v_max), p.omega_samples)
+    ws = np.tile(np.linspace(-p.w_max, p.w_max, p.omega_samples), len(_V_FRACTIONS))
+    paths = arc_rollout(vs, ws, p.horizon_s, p.steps)
+    clear = clearance_along(paths, pts)
+    # Already closer than `need` (squeezed): accept any candidate that does not get closer.
+    feasible = clear >= min(need, now_clear - 1e-3)
+    if not feasible.any():
+        # Nothing keeps clear: turn in place toward the most open side.
+        k = int(np.argmax(np.where(vs == 0.0, clear, -np.inf)))
+        return Twist(0.0, float(ws[k])), True
+    if goal_robot is None:
+        direction = np.array([math.cos(cmd.omega * p.horizon_s / 2), math.sin(0.0)])
+        goal_robot = direction * max(cmd.v, 0.1) * p.horizon_s
+    end = paths[:, -1, :]
+    dist = np.hypot(end[:, 0] - goal_robot[0], end[:, 1] - goal_robot[1])
+    # Progress to the goal, a small preference for twists close to the command, and a price on
+    # standing still while far from the goal: without it a robot whose straight way is blocked
+    # would rather wait than go around (a local minimum of the distance alone).
+    far = min(1.0, float(np.hypot(goal_robot[0], goal_robot[1])))
+    cost = (
+        dist
+        + 0.05 * np.abs(ws - cmd.omega)
+        + 0.1 * np.abs(vs - cmd.v)
+        + STALL_PRICE_M * far * (1.0 - vs / p.v_max)
+    )
+    cost = np.where(feasible, cost, np.inf)
+    k = int(np.argmin(cost))
+    if vs[k] == 0.0 and far > 0.3:
+        # Wedged (no forward arc is clear; it cannot reverse): turn in place toward the clear
+        # direction nearest the goal, so that next tick a forward arc opens up.
+        return Twist(0.0, _escape_turn(goal_robot, pts, need, p)), True
+    return Twist(float(vs[k]), float(ws[k])), True
+
+
+def _escape_turn(goal_robot: NDArray, pts: NDArray, need: float, p: AvoidanceParams) -> float:
+    """Yaw rate [rad/s] toward the clear straight-line direction nearest the goal's bearing."""
+    bearings = np.linspace(-math.pi, math.pi, 72, endpoint=False)
+    length = max(need * 2.0, 0.6)
+    ends = np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
+    paths = ends[:, None, :] * np.linspace(0.2, length, 5)[None, :, None]
+    clear = clearance_along(paths, pts) >= need
+    goal_bearing = math.atan2(goal_robot[1], goal_robot[0])
+    if not clear.any():
+        return p.w_max
+    diff = np.abs((bearings - goal_bearing + math.pi) % (2 * math.pi) - math.pi)
+    best = bearings[np.argmin(np.where(clear, diff, np.inf))]
+    return float(np.clip(2.0 * best, -p.w_max, p.w_max)) or p.w_max

@@ -1,0 +1,424 @@
+"""What one robot decides each tick: role, whom to track, the strategy when leading.
+
+No Zenoh and no clocks here: the robot process (`agents.robot`) feeds sensor messages, the
+poses it heard and the live set, and publishes what `RobotBrain.step` returns. That keeps the
+behaviour testable in-process, tick by tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from agents.avoidance import AvoidanceParams, avoid
+from swarm.control import (
+    ControlGains,
+    Limits,
+    follow_command,
+    formation_error,
+    goto_command,
+    virtual_follower,
+)
+from swarm.formation import FormationMatrix, formation_width, library_shape
+from swarm.kinematics import (
+    Pose2D,
+    Twist,
+    odometry_step,
+    unicycle_step,
+    wheels_from_body,
+    world_to_robot,
+    wrap_angle,
+)
+from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
+from swarm.params import Mission
+from swarm.perception import measure_passage
+from swarm.strategy import (
+    BLOCKED,
+    KEEP,
+    Decision,
+    ModeState,
+    assign_slots,
+    decide_sigma,
+    initial_mode,
+    step_mode,
+)
+from swarm.topology import effective_leader, rerooted, successor
+
+CRUISE_FRACTION = 0.5  # leader cruise speed as a fraction of v_max: followers need headroom
+LAG_SLOW_M = 0.3  # [m] followers' error above which the leader slows down
+LAG_STOP_M = 1.5  # [m] ... and at which it waits for them
+WAYPOINT_REACHED_M = 1.0  # [m] a route waypoint (not the goal) counts as passed this close
+HEARTBEAT_S = 1.0  # [s] the leader republishes the formation state at least this often
+REASSIGN_S = 2.0  # [s] how often the leader reconsiders the slot assignment
+REASSIGN_GAIN = 0.7  # a new assignment must cut the squared travel below this fraction
+CHAIN_TRUST_M = 0.25  # [m] a chain leader this far off its slot lends its heading only partly
+STALE_S = 1.0  # [s] of simulated time without a pose: that robot is lost
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    wheels: tuple[float, float]  # (w_L, w_R) [rad/s]
+    pose: PoseMsg
+    formation: FormationMsg | None  # to publish (leader only)
+    events: tuple[tuple[str, str], ...]  # (kind, text)
+
+
+@dataclass
+class RobotBrain:
+    mission: Mission
+    nrid: int
+    pose: Pose2D
+    gains: ControlGains = field(default_factory=ControlGains)
+    formation: FormationMsg | None = None  # the state this robot obeys
+    mode: ModeState | None = None  # the strategy state, while leading
+    seq: int = 0
+    t: float = 0.0
+    twist: Twist = field(default_factory=lambda: Twist(0.0, 0.0))
+    error: float = 0.0
+    _last_publish_t: float = -math.inf
+    _published: FormationMsg | None = None
+    _last_reassign_t: float = -math.inf
+
+    def __post_init__(self) -> None:
+        p = self.mission.robot
+        self.limits = Limits.from_params(p)
+        self.avoid_params = AvoidanceParams(
+            body_radius_m=p.body_radius_m,
+            margin_m=min(p.safety_m, 0.5 * p.body_radius_m + 0.1),
+            v_max=p.v_max,
+            w_max=p.w_max,
+        )
+        self.d_r = p.theoretical_width_m
+
+    # -- the formation state -----------------------------------------------------------------
+    def offer_formation(self, msg: FormationMsg) -> bool:
+        """Obey `msg` if it wins: highest epoch, ties lowest leader nRID, then newest."""
+        cur = self.formation
+        if cur is not None:
+            if msg.epoch != cur.epoch:
+                if msg.epoch < cur.epoch:
+                    return False
+            elif msg.leader != cur.leader:
+                if msg.leader > cur.leader:
+                    return False
+            elif msg.t < cur.t:
+                return False
+        if msg.leader != self.nrid:
+            self.mode = None  # someone else leads
+        self.formation = msg
+        return True
+
+    def _nominal_for(self, live: set[int]) -> FormationMatrix:
+        m = self.mission
+        if m.shape is not None:
+            return library_shape(m.shape, sorted(live), m.spacing_m)
+        return rerooted(m.formation, live & set(m.formation.nrids))
+
+    # -- one tick ----------------------------------------------------------------------------
+    def step(
+        self, sensors: SensorsMsg, peers: dict[int, PoseMsg], live_tokens: set[int]
+    ) -> TickOutput:
+        p = self.mission.robot
+        self.pose = odometry_step(
+            self.pose,
+            sensors.ticks_left,
+            sensors.ticks_right,
+            p.wheel_radius_m,
+            p.half_axle_m,
+            p.encoder_lines,
+        )
+        self.t = sensors.t
+        fresh = {
+            n: msg
+            for n, msg in peers.items()
+            if n in live_tokens and n != self.nrid and self.t - msg.t <= STALE_S
+        }
+        # A robot whose token is up but that has not been heard yet counts as live for a
+        # grace period: at start-up nobody should seize the lead before hearing the others.
+        unheard = {n for n in live_tokens if n not in peers} if self.t < STALE_S else set()
+        live = set(fresh) | {self.nrid} | (unheard & set(self.mission.nrids))
+        events: list[tuple[str, str]] = []
+        cur = self.formation
+        leader = cur.leader if cur is not None else self.mission.formation.root
+        if leader not in live:
+            leader = successor(live)
+        published = None
+        if leader == self.nrid:
+            twist, published, ev = self._lead(sensors, fresh, live)
+            events += ev
+            tracked = 0
+        else:
+            twist, tracked = self._follow(sensors, fresh, live)
+        self.twist = twist
+        w_l, w_r = wheels_from_body(twist.v, twist.omega, p.wheel_radius_m, p.half_axle_m)
+        self.seq += 1
+        pose_msg = PoseMsg(
+            nrid=self.nrid,
+            seq=self.seq,
+            t=self.t,
+            x=self.pose.x,
+            y=self.pose.y,
+            theta=self.pose.theta,
+            v=twist.v,
+            omega=twist.omega,
+            role="leader" if tracked == 0 else "follower",
+            leader=tracked,
+            epoch=self.formation.epoch if self.formation is not None else 0,
+            error=float(self.error),
+        )
+        return TickOutput((float(w_l), float(w_r)), pose_msg, published, tuple(events))
+
+    # -- follower ----------------------------------------------------------------------------
+    def _follow(
+        self, sensors: SensorsMsg, fresh: dict[int, PoseMsg], live: set[int]
+    ) -> tuple[Twist, int]:
+        cur = self.formation
+        matrix = cur.matrix if cur is not None else self.mission.formation
+        if self.nrid not in matrix.nrids:
+            self.error = 0.0
+            return self._safe(Twist(0.0, 0.0), None, sensors), 0
+        members = live & set(matrix.nrids)
+        lead = effective_leader(matrix, self.nrid, members)
+        lead = self._visible_leader(matrix, lead, members, fresh, sensors)
+        if lead == 0 or lead not in fresh:
+            self.error = 0.0
+            return self._safe(Twist(0.0, 0.0), None, sensors), 0
+        lp = fresh[lead]
+        # One-tick-old pose: extrapolate it to now along its own twist (eq. 2).
+        age = max(0.0, self.t - lp.t)
+        x, y, th = unicycle_step(lp.x, lp.y, lp.theta, lp.v, lp.omega, age)
+        leader_pose = Pose2D(float(x), float(y), self._reference_heading(float(th), lp, fresh))
+        l_d, phi_d = matrix.offset(self.nrid, lead)
+        target = virtual_follower(leader_pose, l_d, phi_d)
+        self.error = formation_error(self.pose, target)
+        cmd = follow_command(
+            self.pose, leader_pose, Twist(lp.v, lp.omega), l_d, phi_d, self.gains, self.limits
+        )
+        goal = world_to_robot(self.pose, [target.x, target.y])
+        return self._safe(cmd, goal, sensors), lead
+
+    def _reference_heading(self, heading: float, lp: PoseMsg, fresh: dict[int, PoseMsg]) -> float:
+        """Heading that orients the offset (eq. 13's theta_L), blended toward the formation
+        leader's heading while the tracked robot is itself far from its slot.
+
+        A converged chain leader's own heading makes a column follow the path through turns;
+        a manoeuvring one would swing its follower's target around with every turn it makes
+        (the chain amplifies that), so then the formation's heading is the steadier frame.
+        """
+        root = self.formation.leader if self.formation is not None else 0
+        if lp.role == "leader" or root not in fresh:
+            return heading
+        w = float(np.clip(1.0 - (lp.error - CHAIN_TRUST_M) / CHAIN_TRUST_M, 0.0, 1.0))
+        base = fresh[root].theta
+        return float(wrap_angle(base + w * wrap_angle(heading - base)))
+
+    def _visible_leader(
+        self,
+        matrix: FormationMatrix,
+        lead: int,
+        members: set[int],
+        fresh: dict[int, PoseMsg],
+        sensors: SensorsMsg,
+    ) -> int:
+        """Paper §3.2.2: a leader out of sensing range or hidden is swapped for a visible one
+        further up the chain; if none is visible, the designated one is kept."""
+        if lead == 0:
+            return lead
+        chain = [lead] + [c for c in matrix.chain(lead) if c in members]
+        for cand in chain:
+            if cand in fresh and self._sees(fresh[cand], sensors):
+                return cand
+        return lead
+
+    def _sees(self, other: PoseMsg, sensors: SensorsMsg) -> bool:
+        p = self.mission.robot
+        d = math.hypot(other.x - self.pose.x, other.y - self.pose.y)
+        if d > p.sensing_m:
+            return False
+        spec = p.lidar
+        bearing = math.atan2(other.y - self.pose.y, other.x - self.pose.x) - self.pose.theta
+        angles = spec.angles()
+        diff = np.abs((angles - bearing + math.pi) % (2 * math.pi) - math.pi)
+        k = int(np.argmin(diff))
+        if diff[k] > (2 * math.pi / max(spec.beams, 1)):
+            return True  # outside the lidar's field of view: trust the network
+        return float(sensors.ranges[k]) >= d - p.body_radius_m - 0.25
+
+    # -- leader ------------------------------------------------------------------------------
+    def _lead(
+        self, sensors: SensorsMsg, fresh: dict[int, PoseMsg], live: set[int]
+    ) -> tuple[Twist, FormationMsg | None, list[tuple[str, str]]]:
+        m = self.mission
+        events: list[tuple[str, str]] = []
+        cur = self.formation
+        epoch = cur.epoch if cur is not None else 0
+        route_index = cur.route_index if cur is not None else 0
+        took_over = cur is None or cur.leader != self.nrid
+        if took_over:
+            epoch += 1
+            events.append(("leader", f"robot {self.nrid} leads, epoch {epoch}"))
+        nominal = self._nominal_for(live)
+        positions = self._positions(fresh, live)
+        if self.mode is None or took_over or set(self.mode.applied.matrix.nrids) != live:
+            self.mode = self._refit(nominal, live, positions)
+        if self.t - self._last_reassign_t >= REASSIGN_S:
+            self._last_reassign_t = self.t
+            self._reassign(positions)
+        waypoints = m.waypoints()
+        route_index = min(route_index, len(waypoints) - 1)
+        while route_index < len(waypoints) - 1 and (
+            math.hypot(
+                waypoints[route_index][0] - self.pose.x, waypoints[route_index][1] - self.pose.y
+            )
+            < WAYPOINT_REACHED_M
+        ):
+            route_index += 1
+        target = waypoints[route_index]
+        path_dir = math.atan2(target[1] - self.pose.y, target[0] - self.pose.x)
+        report = measure_passage(
+            self.pose,
+            np.asarray(sensors.ranges, dtype=float),
+            m.robot.lidar,
+            heading_rad=path_dir,
+            look_ahead_m=m.robot.lidar.range_m,
+            robot_width_m=self.d_r,
+            formation_width_m=formation_width(nominal, self.d_r),
+            ignore_xy=np.array([[q.x, q.y] for q in fresh.values()]).reshape(-1, 2),
+            ignore_radius_m=m.robot.body_radius_m + 0.15,
+        )
+        decision = decide_sigma(nominal, m.shape, m.spacing_m, report, self.d_r, positions)
+        before = self.mode.applied
+        self.mode = step_mode(
+            self.mode,
+            decision,
+            leader_xy=(self.pose.x, self.pose.y),
+            path_dir_rad=path_dir,
+            follower_xy={n: (q.x, q.y) for n, q in fresh.items()},
+            robot_width_m=self.d_r,
+        )
+        applied = self.mode.applied
+        if (applied.sigma, applied.shape, round(applied.scale, 3)) != (
+            before.sigma,
+            before.shape,
+            round(before.scale, 3),
+        ):
+            events.append(("mode", f"sigma {applied.sigma}: {applied.reason}"))
+        at_goal = (
+            route_index == len(waypoints) - 1
+            and math.hypot(target[0] - self.pose.x, target[1] - self.pose.y)
+            <= 0.5 * m.goal_tolerance_m
+        )
+        blocked = applied.sigma == BLOCKED
+        msg = FormationMsg(
+            epoch=epoch,
+            leader=self.nrid,
+            sigma=applied.sigma,
+            rho=applied.rho,
+            d_max=applied.d_max,
+            scale=applied.scale,
+            matrix=applied.matrix,
+            shape=applied.shape,
+            nominal=nominal,
+            nominal_shape=m.shape,
+            spacing=m.spacing_m,
+            waypoint=applied.waypoint,
+            goal=m.goal,
+            route=m.route,
+            route_index=route_index,
+            reason=applied.reason,
+            t=self.t,
+            stopped=bool(at_goal or blocked),
+        )
+        changed = (
+            self._published is None
+            or took_over
+            or msg.matrix != self._published.matrix
+            or msg.sigma != self._published.sigma
+            or msg.stopped != self._published.stopped
+            or msg.route_index != self._published.route_index
+        )
+        out = None
+        if changed or self.t - self._last_publish_t >= HEARTBEAT_S:
+            out = msg
+            self._published = msg
+            self._last_publish_t = self.t
+        self.formation = msg
+        self.error = 0.0
+        if at_goal or blocked:
+            return self._safe(Twist(0.0, 0.0), None, sensors), out, events
+        aim = target
+        if applied.sigma not in (KEEP,) and applied.waypoint is not None:
+            w = world_to_robot(self.pose, list(applied.waypoint))
+            if w[0] > 0.5:
+                aim = applied.waypoint
+        lag = max((q.error for n, q in fresh.items() if n in applied.matrix.nrids), default=0.0)
+        factor = float(np.clip(1.0 - (lag - LAG_SLOW_M) / (LAG_STOP_M - LAG_SLOW_M), 0.0, 1.0))
+        cruise = CRUISE_FRACTION * m.robot.v_max * factor
+        cmd = goto_command(self.pose, aim, cruise, self.limits)
+        goal = world_to_robot(self.pose, list(aim))
+        return self._safe(cmd, goal, sensors), out, events
+
+    def _reassign(self, positions: dict[int, np.ndarray]) -> None:
+        """Swap slots when that cuts the formation's total squared travel clearly (the leader
+        turned, or robots crossed): a follower never fights its way through the others."""
+        assert self.mode is not None
+        cur = self.mode.applied.matrix
+        if set(positions) != set(cur.nrids) or cur.n < 3:
+            return
+        best = assign_slots(positions, cur, self.nrid)
+        if _squared_travel(positions, best) < REASSIGN_GAIN * _squared_travel(positions, cur) - 0.5:
+            self.mode = replace(
+                self.mode,
+                applied=replace(self.mode.applied, matrix=best),
+                held=replace(self.mode.held, matrix=best),
+            )
+
+    def _positions(self, fresh: dict[int, PoseMsg], live: set[int]) -> dict[int, np.ndarray]:
+        """Every live robot's position in the leader's frame (for slot assignment); a robot
+        not heard yet is taken at its mission start."""
+        pts = {n: world_to_robot(self.pose, [q.x, q.y]) for n, q in fresh.items()}
+        for n in live - set(fresh):
+            start = self.mission.start_of(n)
+            pts[n] = world_to_robot(self.pose, [start.x, start.y])
+        pts[self.nrid] = np.zeros(2)
+        return pts
+
+    def _refit(
+        self, nominal: FormationMatrix, live: set[int], positions: dict[int, np.ndarray]
+    ) -> ModeState:
+        """Strategy state for a (new) live set: keep the applied shape and scale, re-assign."""
+        base = initial_mode(nominal, self.mission.shape, self.mission.spacing_m, self.d_r)
+        old = self.mode
+        if old is None or old.applied.sigma == KEEP:
+            matrix = assign_slots(positions, nominal, self.nrid)
+            keep = replace(base.applied, matrix=matrix)
+            return replace(base, applied=keep, held=keep)
+        shape = old.applied.shape or self.mission.shape
+        if shape is None:
+            target = rerooted(old.applied.matrix, live)
+        else:
+            target = library_shape(shape, sorted(live), self.mission.spacing_m * old.applied.scale)
+        matrix = assign_slots(positions, target, self.nrid)
+        applied: Decision = replace(old.applied, matrix=matrix)
+        held: Decision = replace(old.held, matrix=matrix)
+        return replace(old, applied=applied, held=held)
+
+    # -- safety --------------------------------------------------------------------------------
+    def _safe(self, cmd: Twist, goal_robot, sensors: SensorsMsg) -> Twist:
+        spec = self.mission.robot.lidar
+        ranges = np.asarray(sensors.ranges, dtype=float)
+        hit = ranges < spec.range_m - 1e-6
+        ang = spec.angles()[hit]
+        pts = np.stack([ranges[hit] * np.cos(ang), ranges[hit] * np.sin(ang)], axis=-1)
+        safe, _ = avoid(
+            cmd, None if goal_robot is None else np.asarray(goal_robot), pts, self.avoid_params
+        )
+        return safe
+
+
+def _squared_travel(positions: dict[int, np.ndarray], matrix: FormationMatrix) -> float:
+    """Sum of squared distances [m²] from each robot (leader frame) to its slot in `matrix`."""
+    s0 = matrix.slot(matrix.root)
+    return float(sum(np.sum((positions[k] - (matrix.slot(k) - s0)) ** 2) for k in matrix.nrids))

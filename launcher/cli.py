@@ -1,0 +1,181 @@
+"""The `swarm` command line (DESIGN.md §8). Each command is `main(args) -> int`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A user mistake: printed as one line, exit code 2."""
+
+
+def _zenoh_args(parser: argparse.ArgumentParser) -> None:
+    from swarm.transport import add_zenoh_arguments
+
+    add_zenoh_arguments(parser)
+
+
+def _opts(args: argparse.Namespace):
+    from swarm.transport import TransportConfigError, options_from_args
+
+    try:
+        return options_from_args(args)
+    except TransportConfigError as err:
+        raise UsageError(str(err)) from None
+
+
+def _load(name: str, seed: int | None):
+    from sim_world.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(name, seed=seed)
+    except ScenarioError as err:
+        raise UsageError(str(err)) from None
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from sim_world.world import WorldConfig, run_world
+
+    scenario = _load(args.scenario, args.seed)
+    if args.speed <= 0:
+        raise UsageError(f"--speed: expected a positive factor, got {args.speed}")
+    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    cfg = WorldConfig(
+        scenario=scenario,
+        out_dir=out,
+        zenoh=_opts(args),
+        realtime=args.realtime,
+        speed=args.speed,
+        seed=args.seed if args.seed is not None else 0,
+        startup_timeout_s=args.startup_timeout,
+    )
+    return run_world(cfg)
+
+
+def cmd_robot(args: argparse.Namespace) -> int:
+    from agents.robot import RobotError, run_robot
+
+    if not 1 <= args.nrid <= 65535:
+        raise UsageError(f"--nrid: expected an integer in 1..65535, got {args.nrid}")
+    try:
+        return run_robot(args.nrid, _opts(args), args.mission_timeout)
+    except RobotError as err:
+        print(f"swarm robot {args.nrid}: {err}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from launcher.up import UpConfig, run_up
+
+    scenario = _load(args.scenario, args.seed)
+    if args.speed <= 0:
+        raise UsageError(f"--speed: expected a positive factor, got {args.speed}")
+    return run_up(
+        UpConfig(
+            scenario=scenario,
+            scenario_arg=args.scenario,
+            out=Path(args.out) if args.out else None,
+            realtime=args.realtime,
+            speed=args.speed,
+            seed=args.seed,
+            quiet=args.quiet,
+        )
+    )
+
+
+def cmd_scenarios(_args: argparse.Namespace) -> int:
+    from sim_world.scenario import list_scenarios
+
+    rows = list_scenarios()
+    width = max(len(n) for n, _ in rows)
+    for name, desc in rows:
+        print(f"{name:<{width}}  {desc}")
+    return EXIT_OK
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from launcher.monitor import run_monitor
+
+    return run_monitor(_opts(args), once=args.once, duration_s=args.duration)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm",
+        description="Leader-follower formation control of differential-drive robots over Zenoh.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log more")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    up = sub.add_parser("up", help="world + one process per robot on this machine")
+    up.add_argument("--scenario", default="paper-fig16", help="built-in name or YAML path")
+    up.add_argument("--out", help="run folder (default runs/<scenario>-<time>)")
+    up.add_argument("--realtime", action="store_true", help="realtime clock instead of lockstep")
+    up.add_argument("--speed", type=float, default=1.0, help="realtime speed factor")
+    up.add_argument("--seed", type=int, default=None, help="seed for random starts and noise")
+    up.add_argument("--quiet", action="store_true", help="no progress bar")
+    up.set_defaults(func=cmd_up)
+
+    world = sub.add_parser("world", help="the world process alone")
+    world.add_argument("--scenario", required=True, help="built-in name or YAML path")
+    world.add_argument("--out", help="run folder (default runs/<scenario>)")
+    world.add_argument("--realtime", action="store_true")
+    world.add_argument("--speed", type=float, default=1.0)
+    world.add_argument("--seed", type=int, default=None)
+    world.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds to wait for the scenario's robots",
+    )
+    _zenoh_args(world)
+    world.set_defaults(func=cmd_world)
+
+    robot = sub.add_parser("robot", help="one robot process")
+    robot.add_argument("--nrid", type=int, required=True, help="this robot's nRID (1..65535)")
+    robot.add_argument(
+        "--mission-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds to wait for the world's mission",
+    )
+    _zenoh_args(robot)
+    robot.set_defaults(func=cmd_robot)
+
+    monitor = sub.add_parser("monitor", help="live view of the swarm (read-only)")
+    monitor.add_argument("--once", action="store_true", help="print one table and exit")
+    monitor.add_argument("--duration", type=float, default=None, metavar="S")
+    _zenoh_args(monitor)
+    monitor.set_defaults(func=cmd_monitor)
+
+    scen = sub.add_parser("scenarios", help="list the built-in scenarios")
+    scen.set_defaults(func=cmd_scenarios)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    try:
+        return int(args.func(args))
+    except UsageError as err:
+        print(f"swarm {args.command}: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,255 @@
+"""`swarm up`: the world and one process per robot on this machine, over Zenoh on loopback.
+
+Every child runs in its own process group and is ended by the PID the launcher holds. The
+scenario's faults are executed here (kill = SIGKILL, stop = SIGSTOP, resume = SIGCONT) at
+simulated times read from the world's clock. Ctrl-C stops everything and still leaves the run
+folder (the world writes its report on SIGINT).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sim_world.scenario import Scenario
+from swarm.keys import Keys
+from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode, encode
+from swarm.transport import free_tcp_port, local_options, open_session
+
+SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "resume": signal.SIGCONT}
+TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
+
+
+@dataclass
+class UpConfig:
+    scenario: Scenario
+    scenario_arg: str
+    out: Path | None = None
+    realtime: bool = False
+    speed: float = 1.0
+    seed: int | None = None
+    quiet: bool = False
+    extra_world_args: tuple[str, ...] = ()
+
+
+@dataclass
+class _Live:
+    t: float = 0.0
+    truth: TruthMsg | None = None
+    formation: FormationMsg | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _swarm_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "launcher.cli", *args]
+
+
+def spawn(cmd: list[str], log_path: Path) -> subprocess.Popen:
+    """Start a child in its own process group, output to `log_path`."""
+    log = log_path.open("wb")
+    try:
+        return subprocess.Popen(
+            cmd,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+    finally:
+        log.close()
+
+
+def end_process(proc: subprocess.Popen, grace_s: float = TERM_GRACE_S) -> None:
+    """SIGTERM (and SIGCONT, in case it is frozen), then SIGKILL: by the PID we hold."""
+    if proc.poll() is not None:
+        return
+    for sig in (signal.SIGCONT, signal.SIGTERM):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=grace_s)
+
+
+def run_up(cfg: UpConfig) -> int:
+    console = Console(stderr=False)
+    sc = cfg.scenario
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = cfg.out or Path("runs") / f"{sc.name}-{stamp}"
+    out.mkdir(parents=True, exist_ok=True)
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
+    world_cmd = _swarm_cmd(
+        "world", "--scenario", str(sc.path), "--out", str(out), "--listen", endpoint, *common
+    )
+    if cfg.seed is not None:
+        world_cmd += ["--seed", str(cfg.seed)]
+    if cfg.realtime:
+        world_cmd += ["--realtime", "--speed", str(cfg.speed)]
+    world_cmd += list(cfg.extra_world_args)
+    procs: dict[str, subprocess.Popen] = {}
+    robots: dict[int, subprocess.Popen] = {}
+    interrupted = False
+    live = _Live()
+    keys = Keys(sc.mission.swarm_id)
+    faults = sorted(sc.faults, key=lambda f: f.at_s)
+
+    def on_sigint(_s: int, _f: object) -> None:
+        nonlocal interrupted
+        interrupted = True
+
+    old_int = signal.signal(signal.SIGINT, on_sigint)
+    old_term = signal.signal(signal.SIGTERM, on_sigint)
+    (out / "launcher.json").write_text(
+        json.dumps({"world": world_cmd, "endpoint": endpoint}, indent=2) + "\n"
+    )
+    try:
+        procs["world"] = spawn(world_cmd, out / "world.log")
+        for s in sc.mission.starts:
+            robots[s.nrid] = spawn(
+                _swarm_cmd("robot", "--nrid", str(s.nrid), "--connect", endpoint, *common),
+                out / f"robot{s.nrid}.log",
+            )
+        opts = local_options(port, listen=False, swarm_id=sc.mission.swarm_id)
+        with open_session(opts) as session:
+
+            def on_truth(sample) -> None:
+                try:
+                    msg = decode(TruthMsg, sample.payload.to_bytes())
+                except DecodeError:
+                    return
+                with live.lock:
+                    live.truth, live.t = msg, msg.t
+
+            def on_formation(sample) -> None:
+                try:
+                    msg = decode(FormationMsg, sample.payload.to_bytes())
+                except DecodeError:
+                    return
+                with live.lock:
+                    cur = live.formation
+                    if cur is None or (msg.epoch, -msg.leader, msg.t) >= (
+                        cur.epoch,
+                        -cur.leader,
+                        cur.t,
+                    ):
+                        live.formation = msg
+
+            subs = [
+                session.declare_subscriber(keys.truth, on_truth),
+                session.declare_subscriber(keys.formation, on_formation),
+            ]
+            events_pub = session.declare_publisher(keys.events)
+            try:
+                _watch(
+                    cfg,
+                    console,
+                    procs["world"],
+                    robots,
+                    faults,
+                    live,
+                    events_pub,
+                    lambda: interrupted,
+                )
+            finally:
+                for s in subs:
+                    s.undeclare()
+    finally:
+        world = procs.get("world")
+        if world is not None and world.poll() is None:
+            try:
+                os.killpg(world.pid, signal.SIGINT)  # the world writes its report on SIGINT
+                world.wait(timeout=15)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
+                end_process(world)
+        for proc in robots.values():
+            end_process(proc)
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    code = world.returncode if world is not None else 1
+    report_path = out / "report.json"
+    if not report_path.exists():
+        console.print(f"[red]no report was written; see {out / 'world.log'}[/red]")
+        return 1
+    report = json.loads(report_path.read_text())
+    print_summary(console, report, out)
+    if interrupted:
+        return 1
+    return 0 if report.get("success") else (code if code in (0, 1) else 1) or 1
+
+
+def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted) -> None:
+    sc = cfg.scenario
+    goal = sc.mission.goal
+    pending = list(faults)
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=cfg.quiet,
+        transient=False,
+    )
+    with progress:
+        task = progress.add_task(sc.name, total=sc.duration_s, info="waiting for robots")
+        while world.poll() is None and not interrupted():
+            time.sleep(0.05)  # UI refresh period, not synchronisation
+            with live.lock:
+                t, truth, formation = live.t, live.truth, live.formation
+            while pending and t >= pending[0].at_s:
+                fault = pending.pop(0)
+                proc = robots.get(fault.robot)
+                if proc is not None and proc.poll() is None:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.pid, SIGNALS[fault.action])
+                text = f"{fault.action} robot {fault.robot}"
+                events_pub.put(encode(EventMsg(t, "launcher", "fault", text)))
+            info = f"t={t:6.1f}s"
+            if formation is not None and truth is not None:
+                idx = {n: i for i, n in enumerate(truth.nrids)}
+                if formation.leader in idx:
+                    p = truth.poses[idx[formation.leader]]
+                    info += f"  goal {math.hypot(goal[0] - p[0], goal[1] - p[1]):5.1f} m"
+                info += f"  σ={formation.sigma}  leader={formation.leader}"
+                info += f"  epoch={formation.epoch}"
+            progress.update(task, completed=min(t, sc.duration_s), info=info)
+
+
+def print_summary(console: Console, report: dict, out: Path) -> None:
+    table = Table(title=f"swarm up: {report['scenario']}", show_header=False)
+    ok = "[green]yes[/green]" if report["success"] else "[red]no[/red]"
+    table.add_row("success", ok)
+    table.add_row("outcome", str(report.get("outcome", "")))
+    table.add_row("simulated / wall", f"{report['sim_time']:.1f} s / {report['wall_time']:.1f} s")
+    c = report["collisions"]
+    table.add_row("collisions", f"obstacle {c['robot_obstacle']}, robot {c['robot_robot']}")
+    table.add_row(
+        "min clearance / separation", f"{report['min_clearance']} m / {report['min_separation']} m"
+    )
+    seq = " → ".join(str(m["sigma"]) for m in report["modes"]) or "-"
+    table.add_row("σ sequence", seq)
+    table.add_row("leaders", ", ".join(f"{x['nrid']}@{x['t']:.0f}s" for x in report["leaders"]))
+    table.add_row("final formation error", f"{report['formation_error']['final_max']:.3f} m")
+    console.print(table)
+    console.print(f"run folder: {out}")

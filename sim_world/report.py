@@ -1,0 +1,207 @@
+"""Scoring a run from ground truth, and the run folder (DESIGN.md §8).
+
+The world feeds every tick here; `finish` writes `report.json`, the event log and the
+trajectory arrays. Success is judged from ground truth, never from what robots claim.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_world.physics import WorldSim
+from sim_world.scenario import Scenario
+from swarm.formation import FormationMatrix
+from swarm.kinematics import Pose2D, robot_to_world
+from swarm.messages import EventMsg, FormationMsg
+
+SLOT_TOLERANCE_M = 0.2  # [m] DESIGN.md §8: every live follower ends within this of its slot
+_FAULT_TEXT = re.compile(r"^(kill|stop|resume) robot (\d+)")
+
+
+def slot_targets(
+    matrix: FormationMatrix, leader_pose: np.ndarray, nrids: list[int]
+) -> dict[int, np.ndarray]:
+    """World position of each robot's slot given the formation leader's true pose (eq. 13)."""
+    root = matrix.root
+    pose = Pose2D(float(leader_pose[0]), float(leader_pose[1]), float(leader_pose[2]))
+    out = {}
+    for nrid in nrids:
+        if nrid in matrix.nrids and nrid != root:
+            out[nrid] = robot_to_world(pose, matrix.slot(nrid) - matrix.slot(root))
+    return out
+
+
+class RunRecorder:
+    """Accumulates what the report needs, tick by tick."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path) -> None:
+        self.scenario = scenario
+        self.out_dir = out_dir
+        self.index = {n: i for i, n in enumerate(scenario.mission.nrids)}
+        self.modes: list[dict[str, Any]] = []
+        self.leaders: list[dict[str, Any]] = []
+        self.err_max: dict[int, float] = {}
+        self.err_final: dict[int, float] = {}
+        self.times: list[float] = []
+        self.poses: list[np.ndarray] = []
+        self.alive_hist: list[np.ndarray] = []
+        self.errors: list[np.ndarray] = []
+        self.sigmas: list[int] = []
+        self.rhos: list[float] = []
+        self._last_mode: tuple | None = None
+        self._last_leader: tuple | None = None
+        self._blocked_reason: str | None = None
+        self.ticks = 0
+
+    def tick(self, sim: WorldSim, formation: FormationMsg | None, live: set[int]) -> None:
+        self.ticks = sim.tick
+        err = np.full(len(self.index), np.nan)
+        if formation is not None:
+            mode = (formation.sigma, formation.shape, round(formation.scale, 3), formation.epoch)
+            if mode != self._last_mode:
+                self._last_mode = mode
+                self.modes.append(
+                    {
+                        "t": round(sim.t, 3),
+                        "sigma": formation.sigma,
+                        "rho": _num(formation.rho),
+                        "d_max": _num(formation.d_max),
+                        "shape": formation.shape,
+                        "scale": round(formation.scale, 4),
+                        "epoch": formation.epoch,
+                        "leader": formation.leader,
+                        "reason": formation.reason,
+                    }
+                )
+            lead = (formation.leader, formation.epoch)
+            if lead != self._last_leader:
+                self._last_leader = lead
+                self.leaders.append(
+                    {"t": round(sim.t, 3), "nrid": formation.leader, "epoch": formation.epoch}
+                )
+            if formation.sigma == -1:
+                self._blocked_reason = formation.reason
+            if formation.leader in self.index:
+                targets = slot_targets(
+                    formation.matrix, sim.poses[self.index[formation.leader]], sorted(live)
+                )
+                for nrid, target in targets.items():
+                    e = float(np.hypot(*(sim.poses[self.index[nrid], :2] - target)))
+                    err[self.index[nrid]] = e
+                    self.err_max[nrid] = max(self.err_max.get(nrid, 0.0), e)
+                    self.err_final[nrid] = e
+        self.times.append(sim.t)
+        self.poses.append(sim.poses.copy())
+        self.alive_hist.append(np.array([n in live for n in self.index]))
+        self.errors.append(err)
+        self.sigmas.append(formation.sigma if formation is not None else 0)
+        self.rhos.append(_num(formation.rho) if formation is not None else math.nan)
+
+    def leader_at_goal(self, sim: WorldSim, formation: FormationMsg | None) -> bool:
+        if formation is None or formation.leader not in self.index:
+            return False
+        gx, gy = self.scenario.mission.goal
+        p = sim.poses[self.index[formation.leader]]
+        return math.hypot(p[0] - gx, p[1] - gy) <= self.scenario.mission.goal_tolerance_m
+
+    def followers_in_slots(self, sim: WorldSim, formation: FormationMsg, live: set[int]) -> bool:
+        targets = slot_targets(
+            formation.matrix, sim.poses[self.index[formation.leader]], sorted(live)
+        )
+        return all(
+            float(np.hypot(*(sim.poses[self.index[n], :2] - tgt))) <= SLOT_TOLERANCE_M
+            for n, tgt in targets.items()
+        ) and all(n in targets or n == formation.leader for n in live)
+
+    def mission_done(self, sim: WorldSim, formation: FormationMsg | None, live: set[int]) -> bool:
+        return (
+            formation is not None
+            and self.leader_at_goal(sim, formation)
+            and self.followers_in_slots(sim, formation, live)
+        )
+
+    def finish(
+        self,
+        *,
+        sim: WorldSim,
+        outcome: str,
+        wall_time_s: float,
+        events: list[EventMsg],
+        rejected: dict[str, int],
+        dead: set[int],
+        formation: FormationMsg | None = None,
+    ) -> dict[str, Any]:
+        """Write report.json, events.jsonl and trajectory.npz; return the report."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        live = set(self.index) - dead
+        reached = outcome == "goal reached"
+        collisions = {k: int(v) for k, v in sim.collisions.items()}
+        in_slots = reached  # the world only ends "goal reached" with every follower in its slot
+        success = reached and in_slots and sum(collisions.values()) == 0
+        faults = []
+        for ev in events:
+            m = _FAULT_TEXT.match(ev.text) if ev.kind == "fault" else None
+            if m:
+                faults.append({"t": round(ev.t, 3), "robot": int(m.group(2)), "action": m.group(1)})
+        report: dict[str, Any] = {
+            "scenario": self.scenario.name,
+            "success": bool(success),
+            "reached_goal": bool(reached),
+            "outcome": outcome,
+            "blocked": outcome.startswith("blocked"),
+            "blocked_reason": self._blocked_reason if outcome.startswith("blocked") else None,
+            "sim_time": round(sim.t, 3),
+            "wall_time": round(wall_time_s, 3),
+            "ticks": int(sim.tick),
+            "collisions": collisions,
+            "min_clearance": _num(sim.min_clearance_m),
+            "min_separation": _num(sim.min_separation_m),
+            "modes": self.modes,
+            "leaders": self.leaders,
+            "faults": faults,
+            "formation_error": {
+                "final_max": max(self.err_final.values(), default=0.0),
+                "per_robot": {
+                    str(n): {"max": round(self.err_max[n], 4), "final": round(self.err_final[n], 4)}
+                    for n in sorted(self.err_max)
+                },
+            },
+            "robots": {
+                str(n): {
+                    "alive": n in live,
+                    "final_pose": [round(float(v), 4) for v in sim.poses[i]],
+                }
+                for n, i in self.index.items()
+            },
+            "rejected_messages": dict(rejected),
+        }
+        (self.out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        with (self.out_dir / "events.jsonl").open("w") as fh:
+            for ev in events:
+                fh.write(
+                    json.dumps({"t": ev.t, "source": ev.source, "kind": ev.kind, "text": ev.text})
+                    + "\n"
+                )
+        if self.times:
+            np.savez_compressed(
+                self.out_dir / "trajectory.npz",
+                t=np.asarray(self.times),
+                poses=np.asarray(self.poses),
+                alive=np.asarray(self.alive_hist),
+                error=np.asarray(self.errors),
+                sigma=np.asarray(self.sigmas),
+                rho=np.asarray(self.rhos),
+                nrids=np.asarray(list(self.index)),
+            )
+        return report
+
+
+def _num(v: float) -> float | None:
+    """JSON-safe number: None for inf/nan."""
+    return round(float(v), 4) if math.isfinite(v) else None

@@ -1,0 +1,399 @@
+"""The world process: physics and sensors for every robot over Zenoh, and the run's score.
+
+It stands in for the robots' drivers (DESIGN.md §1): it integrates each robot's wheel commands
+(eq. 2, 6), publishes encoder ticks and lidar scans, and writes `report.json` at the end — also
+on Ctrl-C, SIGTERM or a failure.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from sim_world.physics import WorldSim
+from sim_world.report import RunRecorder
+from sim_world.scenario import Scenario
+from swarm.keys import Keys, nrid_from_key
+from swarm.messages import (
+    ClockMsg,
+    CmdMsg,
+    DecodeError,
+    EventMsg,
+    FormationMsg,
+    MissionMsg,
+    SensorsMsg,
+    TruthMsg,
+    decode,
+    encode,
+)
+from swarm.transport import ZenohOptions, open_session
+
+log = logging.getLogger("swarm.world")
+
+END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
+BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
+
+
+@dataclass
+class WorldConfig:
+    scenario: Scenario
+    out_dir: Path
+    zenoh: ZenohOptions
+    realtime: bool = False
+    speed: float = 1.0
+    seed: int = 0
+    cmd_timeout_s: float = 0.5  # [s] wall clock, lockstep: a late robot gets zero wheel speed
+    stale_cmd_s: float = 0.5  # [s] wall clock, realtime watchdog
+    startup_timeout_s: float = 30.0  # [s] wall clock to wait for the scenario's robots
+    resume: bool = False
+
+
+@dataclass
+class _Inbox:
+    """What the Zenoh callbacks hand to the main loop (callbacks run on Zenoh threads)."""
+
+    cmds: queue.Queue = field(default_factory=queue.Queue)
+    alive: set[int] = field(default_factory=set)
+    alive_changed: threading.Event = field(default_factory=threading.Event)
+    formation: FormationMsg | None = None
+    events: list[EventMsg] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def reject(self, what: str, err: Exception) -> None:
+        with self.lock:
+            n = self.rejected.get(what, 0) + 1
+            self.rejected[what] = n
+        if n & (n - 1) == 0:  # 1, 2, 4, 8 ...: bounded-rate logging
+            log.warning("dropped malformed %s message (%d so far): %s", what, n, err)
+
+
+def _obeys(new: FormationMsg, cur: FormationMsg | None) -> bool:
+    """Highest epoch wins; ties: lowest leader nRID; same leader: newest."""
+    if cur is None:
+        return True
+    if new.epoch != cur.epoch:
+        return new.epoch > cur.epoch
+    if new.leader != cur.leader:
+        return new.leader < cur.leader
+    return new.t >= cur.t
+
+
+class WorldProcess:
+    """Runs one scenario over Zenoh until success, failure, timeout or a stop signal."""
+
+    def __init__(self, cfg: WorldConfig) -> None:
+        self.cfg = cfg
+        sc = cfg.scenario
+        self.keys = Keys(sc.mission.swarm_id)
+        self.inbox = _Inbox()
+        self.stop_requested = threading.Event()
+        self.stop_reason = ""
+        starts = np.array([[s.x, s.y, s.theta] for s in sc.mission.starts], dtype=float)
+        self.sim = WorldSim(
+            sc.mission.robot,
+            list(sc.mission.nrids),
+            starts,
+            sc.polygons,
+            sc.circles,
+            sc.mission.dt_s,
+            np.random.default_rng(cfg.seed),
+        )
+        self.recorder = RunRecorder(sc, cfg.out_dir)
+        self.index = {n: i for i, n in enumerate(sc.mission.nrids)}
+        self.dead: set[int] = set()
+
+    # -- Zenoh callbacks ---------------------------------------------------------------------
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(CmdMsg, sample.payload.to_bytes())
+        except DecodeError as err:
+            self.inbox.reject("cmd", err)
+            return
+        if nrid_from_key(str(sample.key_expr)) != msg.nrid or msg.nrid not in self.index:
+            self.inbox.reject("cmd", DecodeError(f"cmd for nRID {msg.nrid} on {sample.key_expr}"))
+            return
+        self.inbox.cmds.put((msg, time.monotonic()))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        nrid = nrid_from_key(str(sample.key_expr))
+        if nrid is None:
+            return
+        with self.inbox.lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.inbox.alive.discard(nrid)
+            else:
+                self.inbox.alive.add(nrid)
+        self.inbox.alive_changed.set()
+
+    def _on_formation(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(FormationMsg, sample.payload.to_bytes())
+        except DecodeError as err:
+            self.inbox.reject("formation", err)
+            return
+        with self.inbox.lock:
+            if _obeys(msg, self.inbox.formation):
+                self.inbox.formation = msg
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(EventMsg, sample.payload.to_bytes())
+        except DecodeError as err:
+            self.inbox.reject("event", err)
+            return
+        with self.inbox.lock:
+            self.inbox.events.append(msg)
+
+    def _on_mission_query(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.mission, self._mission_payload)
+
+    # -- main loop ---------------------------------------------------------------------------
+    def run(self) -> int:
+        """Run to the end; returns the exit code (0 success, 1 failure)."""
+        sc = self.cfg.scenario
+        self._mission_payload = encode(MissionMsg(sc.mission))
+        wall0 = time.monotonic()
+        outcome = "interrupted"
+        try:
+            with open_session(self.cfg.zenoh) as session:
+                entities = [
+                    session.declare_subscriber(self.keys.all_cmds, self._on_cmd),
+                    session.liveliness().declare_subscriber(
+                        self.keys.all_alive, self._on_alive, history=True
+                    ),
+                    session.declare_subscriber(self.keys.formation, self._on_formation),
+                    session.declare_subscriber(self.keys.events, self._on_event),
+                    session.declare_queryable(self.keys.mission, self._on_mission_query),
+                ]
+                self._publish = _Publishers(session, self.keys, sc.mission.nrids)
+                try:
+                    outcome = self._wait_for_robots()
+                    if outcome == "ready":
+                        outcome = self._loop()
+                finally:
+                    self._publish.event(self.sim.t, "world", "end", outcome)
+                    for ent in entities:
+                        ent.undeclare()
+        except Exception as err:  # a failure still writes the report
+            log.exception("world failed")
+            outcome = f"error: {err}"
+        finally:
+            report = self.recorder.finish(
+                sim=self.sim,
+                outcome=outcome,
+                wall_time_s=time.monotonic() - wall0,
+                events=self.inbox.events,
+                rejected=self.inbox.rejected,
+                dead=self.dead,
+            )
+        return 0 if report["success"] else 1
+
+    def _wait_for_robots(self) -> str:
+        need = set(self.cfg.scenario.mission.nrids)
+        deadline = time.monotonic() + self.cfg.startup_timeout_s
+        while not self.stop_requested.is_set():
+            with self.inbox.lock:
+                missing = need - self.inbox.alive
+            if not missing:
+                return "ready"
+            if time.monotonic() > deadline:
+                text = (
+                    f"robots {sorted(missing)} did not come up within "
+                    f"{self.cfg.startup_timeout_s:.0f} s (no liveliness token on "
+                    f"{self.keys.all_alive})"
+                )
+                log.error(text)
+                return "error: " + text
+            self.inbox.alive_changed.wait(0.1)
+            self.inbox.alive_changed.clear()
+        return "interrupted"
+
+    def _live(self) -> set[int]:
+        with self.inbox.lock:
+            alive = set(self.inbox.alive)
+        lost = (set(self.index) - alive) - self.dead
+        for nrid in sorted(lost):
+            self.dead.add(nrid)
+            self.sim.mark_dead(nrid)
+            self._publish.event(self.sim.t, "world", "robot_lost", f"robot {nrid} lost")
+        back = alive & self.dead
+        for nrid in sorted(back):
+            self.dead.discard(nrid)
+            self.sim.alive[self.index[nrid]] = True
+            self._publish.event(self.sim.t, "world", "robot_back", f"robot {nrid} is back")
+        return alive & set(self.index)
+
+    def _loop(self) -> str:
+        sc = self.cfg.scenario
+        dt = sc.mission.dt_s
+        mode = "realtime" if self.cfg.realtime else "lockstep"
+        encoder = np.zeros((len(self.index), 2), dtype=np.int64)
+        scans = self.sim.scan()
+        last_cmd_wall = dict.fromkeys(self.index, time.monotonic())
+        held_since: float | None = None
+        blocked_since: float | None = None
+        period = dt / max(self.cfg.speed, 1e-6)
+        next_wall = time.monotonic()
+        while not self.stop_requested.is_set():
+            tick, t = self.sim.tick, self.sim.t
+            live = self._live()
+            self._publish.clock(ClockMsg(tick, t, dt, mode))
+            for nrid in live:
+                i = self.index[nrid]
+                self._publish.sensors(
+                    SensorsMsg(
+                        nrid,
+                        tick,
+                        t,
+                        int(encoder[i, 0]),
+                        int(encoder[i, 1]),
+                        scans[i].astype(np.float32),
+                    )
+                )
+            if self.cfg.realtime:
+                next_wall += period
+                self._collect_until(next_wall, tick, live, last_cmd_wall, lockstep=False)
+                now = time.monotonic()
+                for nrid, seen in last_cmd_wall.items():
+                    if now - seen > self.cfg.stale_cmd_s:
+                        self.sim.set_wheels(nrid, 0.0, 0.0)
+            else:
+                self._collect_until(
+                    time.monotonic() + self.cfg.cmd_timeout_s,
+                    tick,
+                    live,
+                    last_cmd_wall,
+                    lockstep=True,
+                )
+            for nrid in self.dead:
+                self.sim.set_wheels(nrid, 0.0, 0.0)
+            result = self.sim.step()
+            encoder = result.encoder_ticks
+            scans = result.scans
+            for kind, a, b in result.new_collisions:
+                what = (
+                    f"robot {a} hit an obstacle"
+                    if kind == "robot_obstacle"
+                    else (f"robots {a} and {b} touched")
+                )
+                self._publish.event(result.t, "world", "collision", what)
+            with self.inbox.lock:
+                formation = self.inbox.formation
+            self.recorder.tick(self.sim, formation, live)
+            self._publish.truth(
+                TruthMsg(
+                    result.tick,
+                    result.t,
+                    tuple(self.index),
+                    self.sim.poses.copy(),
+                    tuple(bool(a) for a in self.sim.alive),
+                    int(self.sim.collisions["robot_obstacle"]),
+                    int(self.sim.collisions["robot_robot"]),
+                )
+            )
+            if self.recorder.mission_done(self.sim, formation, live):
+                held_since = result.t if held_since is None else held_since
+                if result.t - held_since >= END_HOLD_S:
+                    return "goal reached"
+            else:
+                held_since = None
+            if formation is not None and formation.sigma == -1 and formation.stopped:
+                blocked_since = result.t if blocked_since is None else blocked_since
+                if result.t - blocked_since >= BLOCKED_HOLD_S:
+                    return f"blocked: {formation.reason}"
+            else:
+                blocked_since = None
+            if not live:
+                return "all robots lost"
+            if result.t >= sc.duration_s:
+                return f"duration {sc.duration_s:.0f} s exceeded"
+        return "interrupted"
+
+    def _collect_until(
+        self,
+        deadline: float,
+        tick: int,
+        live: set[int],
+        last_cmd_wall: dict[int, float],
+        *,
+        lockstep: bool,
+    ) -> None:
+        """Apply commands as they arrive; in lockstep stop as soon as every live robot answered."""
+        waiting = set(live)
+        while True:
+            remaining = deadline - time.monotonic()
+            if lockstep and not waiting:
+                return
+            if remaining <= 0:
+                return
+            try:
+                msg, seen = self.inbox.cmds.get(timeout=remaining)
+            except queue.Empty:
+                return
+            if lockstep and msg.tick != tick:
+                continue  # a late answer to an earlier tick: stale
+            self.sim.set_wheels(msg.nrid, msg.w_left, msg.w_right)
+            last_cmd_wall[msg.nrid] = seen
+            waiting.discard(msg.nrid)
+
+
+class _Publishers:
+    """Declared publishers: sensors and truth drop under congestion (newest wins)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, nrids: tuple[int, ...]) -> None:
+        drop = zenoh.CongestionControl.DROP
+        self._sensors = {
+            n: session.declare_publisher(keys.sensors(n), congestion_control=drop) for n in nrids
+        }
+        self._clock = session.declare_publisher(keys.clock, congestion_control=drop)
+        self._truth = session.declare_publisher(keys.truth, congestion_control=drop)
+        self._events = session.declare_publisher(keys.events)
+
+    def sensors(self, msg: SensorsMsg) -> None:
+        self._sensors[msg.nrid].put(encode(msg))
+
+    def clock(self, msg: ClockMsg) -> None:
+        self._clock.put(encode(msg))
+
+    def truth(self, msg: TruthMsg) -> None:
+        self._truth.put(encode(msg))
+
+    def event(self, t: float, source: str, kind: str, text: str) -> None:
+        log.info("%s: %s", kind, text)
+        self._events.put(encode(EventMsg(t, source, kind, text)))
+
+
+def install_stop_handlers(stop: Callable[[str], None]) -> None:
+    """SIGINT and SIGTERM end the run cleanly: the report is still written."""
+
+    def handler(signum: int, _frame: object) -> None:
+        stop(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_world(cfg: WorldConfig) -> int:
+    world = WorldProcess(cfg)
+
+    def stop(why: str) -> None:
+        world.stop_reason = why
+        world.stop_requested.set()
+
+    install_stop_handlers(stop)
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    (cfg.out_dir / "scenario.json").write_text(
+        json.dumps({"name": cfg.scenario.name, "path": str(cfg.scenario.path)}, indent=2)
+    )
+    return world.run()
