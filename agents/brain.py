@@ -36,6 +36,8 @@ from swarm.params import Mission
 from swarm.perception import measure_passage
 from swarm.strategy import (
     BLOCKED,
+    HETEROGENEOUS,
+    ISOMORPHIC,
     KEEP,
     Decision,
     ModeState,
@@ -54,7 +56,8 @@ HEARTBEAT_S = 1.0  # [s] the leader republishes the formation state at least thi
 REASSIGN_S = 2.0  # [s] how often the leader reconsiders the slot assignment
 REASSIGN_GAIN = 0.7  # a new assignment must cut the squared travel below this fraction
 CHAIN_TRUST_M = 0.25  # [m] a chain leader this far off its slot lends its heading only partly
-STALE_S = 1.0  # [s] of simulated time without a pose: that robot is lost
+STALE_S = 1.0  # [s] of simulated time without a pose: that robot is lost ...
+STALE_WALL_S = 0.5  # [s] ... if it is also this old in wall-clock time
 
 
 @dataclass(frozen=True)
@@ -118,8 +121,16 @@ class RobotBrain:
 
     # -- one tick ----------------------------------------------------------------------------
     def step(
-        self, sensors: SensorsMsg, peers: dict[int, PoseMsg], live_tokens: set[int]
+        self,
+        sensors: SensorsMsg,
+        peers: dict[int, PoseMsg],
+        live_tokens: set[int],
+        wall_age_s: dict[int, float] | None = None,
     ) -> TickOutput:
+        """One tick: odometry, role, command. `peers` are the newest poses heard, `live_tokens`
+        the robots whose liveliness token is up, `wall_age_s` how long ago (wall clock) each
+        pose arrived: a pose is stale only when it is old in simulated time AND in wall time,
+        so a lockstep run at 50x real time does not declare a robot lost over a 20 ms hiccup."""
         p = self.mission.robot
         self.pose = odometry_step(
             self.pose,
@@ -130,14 +141,17 @@ class RobotBrain:
             p.encoder_lines,
         )
         self.t = sensors.t
+        ages = wall_age_s or {}
         fresh = {
             n: msg
             for n, msg in peers.items()
-            if n in live_tokens and n != self.nrid and self.t - msg.t <= STALE_S
+            if n in live_tokens
+            and n != self.nrid
+            and (self.t - msg.t <= STALE_S or ages.get(n, math.inf) <= STALE_WALL_S)
         }
-        # A robot whose token is up but that has not been heard yet counts as live for a
-        # grace period: at start-up nobody should seize the lead before hearing the others.
-        unheard = {n for n in live_tokens if n not in peers} if self.t < STALE_S else set()
+        # A robot whose token is up but whose pose has never been heard counts as live: at
+        # start-up nobody seizes the lead before the mesh has formed.
+        unheard = {n for n in live_tokens if n not in peers}
         live = set(fresh) | {self.nrid} | (unheard & set(self.mission.nrids))
         events: list[tuple[str, str]] = []
         cur = self.formation
@@ -349,7 +363,7 @@ class RobotBrain:
         if at_goal or blocked:
             return self._safe(Twist(0.0, 0.0), None, sensors), out, events
         aim = target
-        if applied.sigma not in (KEEP,) and applied.waypoint is not None:
+        if applied.sigma in (ISOMORPHIC, HETEROGENEOUS) and applied.waypoint is not None:
             w = world_to_robot(self.pose, list(applied.waypoint))
             if w[0] > 0.5:
                 aim = applied.waypoint

@@ -36,6 +36,7 @@ from swarm.transport import ZenohOptions, open_session
 log = logging.getLogger("swarm.robot")
 
 MISSION_RETRY_S = 0.5  # [s] between queries while the world is not up yet
+PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
 
 
 class RobotError(RuntimeError):
@@ -46,6 +47,7 @@ class RobotError(RuntimeError):
 class _Inbox:
     sensors: queue.Queue = field(default_factory=lambda: queue.Queue(maxsize=64))
     peers: dict[int, PoseMsg] = field(default_factory=dict)
+    heard: dict[int, float] = field(default_factory=dict)  # wall clock of the newest pose
     alive: set[int] = field(default_factory=set)
     formations: list[FormationMsg] = field(default_factory=list)
     rejected: dict[str, int] = field(default_factory=dict)
@@ -114,6 +116,7 @@ class RobotProcess:
             old = self.inbox.peers.get(msg.nrid)
             if old is None or msg.t >= old.t or msg.seq < 3:
                 self.inbox.peers[msg.nrid] = msg
+                self.inbox.heard[msg.nrid] = time.monotonic()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         nrid = nrid_from_key(str(sample.key_expr))
@@ -133,6 +136,22 @@ class RobotProcess:
             return
         with self.inbox.lock:
             self.inbox.formations.append(msg)
+
+    def _await_peers(self, mission: Mission) -> None:
+        """Wait (bounded) until the other robots' tokens are visible: the peer mesh forms by
+        gossip after the world connection, and acting before it has formed would make a
+        follower take the leader it cannot hear yet for lost."""
+        deadline = time.monotonic() + PEER_WAIT_S
+        want = set(mission.nrids)
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            with self.inbox.lock:
+                if want <= self.inbox.alive:
+                    return
+            time.sleep(0.02)  # polling a set filled by Zenoh's callback thread
+        with self.inbox.lock:
+            missing = sorted(want - self.inbox.alive)
+        if missing:
+            log.warning("robot %d: no liveliness token yet from %s; going on", self.nrid, missing)
 
     # -- main ----------------------------------------------------------------------------
     def run(self) -> int:
@@ -169,6 +188,7 @@ class RobotProcess:
                     except DecodeError as err:
                         self.inbox.reject("formation", err)
             token = session.liveliness().declare_token(self.keys.alive(me))
+            self._await_peers(mission)
             log.info("robot %d up in mission %s", me, mission.name)
             try:
                 while not self.stop.is_set():
@@ -185,9 +205,11 @@ class RobotProcess:
                         incoming, self.inbox.formations = self.inbox.formations, []
                         peers = dict(self.inbox.peers)
                         alive = set(self.inbox.alive)
+                        now = time.monotonic()
+                        ages = {n: now - seen for n, seen in self.inbox.heard.items()}
                     for f in incoming:
                         brain.offer_formation(f)
-                    out = brain.step(sensors, peers, alive)
+                    out = brain.step(sensors, peers, alive, ages)
                     pose_pub.put(encode(out.pose))
                     cmd_pub.put(encode(CmdMsg(me, out.pose.seq, sensors.tick, *out.wheels)))
                     if out.formation is not None:

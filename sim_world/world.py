@@ -311,7 +311,11 @@ class WorldProcess:
             if formation is not None and formation.sigma == -1 and formation.stopped:
                 blocked_since = result.t if blocked_since is None else blocked_since
                 if result.t - blocked_since >= BLOCKED_HOLD_S:
-                    return f"blocked: {formation.reason}"
+                    return (
+                        formation.reason
+                        if formation.reason.startswith("blocked")
+                        else (f"blocked: {formation.reason}")
+                    )
             else:
                 blocked_since = None
             if not live:

@@ -107,6 +107,8 @@ class PassageReport:
     clusters: tuple[Cluster, ...]  # obstacle clusters in the look-ahead window, by bearing
     scattered: bool  # eq. 32-33
     blocked: bool  # obstacles ahead and no passage at least d_r' wide
+    far_end: NDArray[np.float64] | None = None  # farthest constraining obstacle point of a
+    # scattered field (world), where its zone ends; None otherwise
 
     @property
     def open(self) -> bool:
@@ -284,6 +286,11 @@ def measure_passage(
         and all(clusters[i].extent_m <= robot_width_m for i in constraining)
         and bool(np.all(_nearest_gaps([geoms[i] for i in constraining]) < formation_width_m))
     )
+    far_end = None
+    if scattered:
+        # The field ends at its farthest constraining obstacle: the zone the formation is in.
+        far = np.concatenate([locals_[i] for i in constraining])
+        far_end = world(far[int(np.argmax(far[:, 0]))])
     return PassageReport(
         d_max=d_max,
         waypoint=waypoint,
@@ -292,6 +299,7 @@ def measure_passage(
         clusters=clusters,
         scattered=scattered,
         blocked=blocked,
+        far_end=far_end,
     )
 
 

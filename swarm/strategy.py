@@ -197,6 +197,9 @@ def decide_sigma(
             f"blocked: widest passage {d:.2f} m < robot width {robot_width_m:.2f} m",
         )
     if report.scattered:
+        if report.far_end is not None:
+            # The zone of a post field ends at its far side, not at the first gap.
+            wp = (float(report.far_end[0]), float(report.far_end[1]))
         return out(
             SCATTER,
             nominal,

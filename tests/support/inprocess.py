@@ -100,5 +100,5 @@ class InProcessRun:
                     held = None
             f = self.formation
             if f is not None and f.sigma == -1 and f.stopped:
-                return "blocked: " + f.reason
+                return f.reason if f.reason.startswith("blocked") else "blocked: " + f.reason
         return "duration exceeded"
