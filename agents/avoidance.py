@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from swarm.kinematics import Twist
 
 _V_FRACTIONS = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
+ACCEPT_MARGIN_M = 0.1  # [m] spare clearance for the command to pass unchanged
 STALL_PRICE_M = 0.5  # [m] what standing still costs, in metres of progress, far from the goal
 
 
@@ -71,7 +72,9 @@ def avoid(
         return cmd, False
     nominal = arc_rollout(np.array([cmd.v]), np.array([cmd.omega]), p.horizon_s, p.steps)
     now_clear = float(np.sqrt(np.min(np.einsum("pi,pi->p", pts, pts))))
-    if clearance_along(nominal, pts)[0] >= need:
+    # The command is taken as it is only with some room to spare: a command that grazes the
+    # limit would flip-flop with the detour chosen next tick (a livelock beside a neighbour).
+    if clearance_along(nominal, pts)[0] >= need + ACCEPT_MARGIN_M:
         return cmd, False
     vs = np.repeat(_V_FRACTIONS * max(cmd.v, 0.3 * p.v_max), p.omega_samples)
     ws = np.tile(np.linspace(-p.w_max, p.w_max, p.omega_samples), len(_V_FRACTIONS))

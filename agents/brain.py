@@ -21,7 +21,7 @@ from swarm.control import (
     goto_command,
     virtual_follower,
 )
-from swarm.formation import FormationMatrix, formation_width, library_shape
+from swarm.formation import FormationMatrix, formation_width, library_shape, threshold_ratio
 from swarm.kinematics import (
     Pose2D,
     Twist,
@@ -275,6 +275,8 @@ class RobotBrain:
             events.append(("leader", f"robot {self.nrid} leads, epoch {epoch}"))
         nominal = self._nominal_for(live)
         positions = self._positions(fresh, live)
+        if took_over and cur is not None and self.mode is None:
+            self.mode = self._inherited(cur)
         if self.mode is None or took_over or set(self.mode.applied.matrix.nrids) != live:
             self.mode = self._refit(nominal, live, positions)
         if self.t - self._last_reassign_t >= REASSIGN_S:
@@ -398,6 +400,26 @@ class RobotBrain:
             pts[n] = world_to_robot(self.pose, [start.x, start.y])
         pts[self.nrid] = np.zeros(2)
         return pts
+
+    def _inherited(self, cur: FormationMsg) -> ModeState:
+        """The mode the lost leader was flying, so a successor inside a narrow zone keeps the
+        reduced formation (and restores it only once past the zone, as the old leader would)."""
+        rho_t = threshold_ratio(cur.nominal, self.d_r)
+        decision = Decision(
+            cur.sigma if cur.sigma != BLOCKED else KEEP,
+            cur.rho,
+            rho_t,
+            cur.d_max,
+            cur.matrix,
+            cur.scale,
+            cur.shape,
+            cur.waypoint,
+            cur.reason,
+        )
+        zone = cur.waypoint if cur.sigma != KEEP else None
+        if cur.sigma != KEEP and zone is None:
+            zone = (self.pose.x, self.pose.y)
+        return ModeState(decision, zone, decision)
 
     def _refit(
         self, nominal: FormationMatrix, live: set[int], positions: dict[int, np.ndarray]

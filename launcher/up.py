@@ -25,6 +25,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from launcher.view import start_live_viewer
+from launcher.view import stop as stop_viewer
+from sim_world.recording import rerun_available
 from sim_world.scenario import Scenario
 from swarm.keys import Keys
 from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode, encode
@@ -44,6 +47,7 @@ class UpConfig:
     seed: int | None = None
     quiet: bool = False
     extra_world_args: tuple[str, ...] = ()
+    viewer: bool = False  # open the rerun viewer live
 
 
 @dataclass
@@ -107,6 +111,14 @@ def run_up(cfg: UpConfig) -> int:
     if cfg.realtime:
         world_cmd += ["--realtime", "--speed", str(cfg.speed)]
     world_cmd += list(cfg.extra_world_args)
+    viewer, web_url = None, None
+    if not rerun_available():
+        console.print("rerun-sdk is not installed: recording is off (pip install .[viz])")
+    elif cfg.viewer:
+        viewer, viewer_url, web_url = start_live_viewer(out / "viewer.log")
+        world_cmd += ["--viewer-url", viewer_url]
+        if web_url:
+            console.print(f"rerun web viewer: {web_url}")
     procs: dict[str, subprocess.Popen] = {}
     robots: dict[int, subprocess.Popen] = {}
     interrupted = False
@@ -130,6 +142,10 @@ def run_up(cfg: UpConfig) -> int:
                 _swarm_cmd("robot", "--nrid", str(s.nrid), "--connect", endpoint, *common),
                 out / f"robot{s.nrid}.log",
             )
+        # Whoever supervises this launcher (a test, a CI job) can end the children by PID.
+        pids = {"launcher": os.getpid(), "world": procs["world"].pid}
+        pids.update({f"robot{n}": p.pid for n, p in robots.items()})
+        (out / "pids.json").write_text(json.dumps(pids, indent=2) + "\n")
         opts = local_options(port, listen=False, swarm_id=sc.mission.swarm_id)
         with open_session(opts) as session:
 
@@ -193,9 +209,23 @@ def run_up(cfg: UpConfig) -> int:
         return 1
     report = json.loads(report_path.read_text())
     print_summary(console, report, out)
+    if viewer is not None and web_url is not None:
+        _serve_until_interrupted(console, viewer, web_url, interrupted)
     if interrupted:
         return 1
     return 0 if report.get("success") else (code if code in (0, 1) else 1) or 1
+
+
+def _serve_until_interrupted(console, viewer, url: str, interrupted: bool) -> None:
+    """Keep the web viewer (it lives in a child process) up until Ctrl-C."""
+    try:
+        if not interrupted:
+            console.print(f"the run is over; the viewer stays at {url} until Ctrl-C")
+            viewer.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop_viewer(viewer)
 
 
 def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted) -> None:

@@ -172,6 +172,31 @@ def cluster_hits(
     return [Cluster.of(p[g]) for g in groups]
 
 
+def _clusters_with_mask(
+    pts: NDArray[np.float64],
+    idx: NDArray[np.int64],
+    inside: NDArray[np.bool_],
+    gap_m: float,
+    spec: LidarSpec,
+    full_circle: bool,
+) -> list[tuple[Cluster, NDArray[np.bool_]]]:
+    """Whole-scan clusters, each with the in-window flag of its points (in cluster order)."""
+    flag = {int(b): bool(f) for b, f in zip(idx, inside, strict=True)}
+    out = []
+    for c in cluster_hits(pts, idx, gap_m, spec.beams, full_circle):
+        beams = _beam_of(c.points, pts, idx)
+        mask = np.array([flag[b] for b in beams], dtype=bool)
+        if mask.any():
+            out.append((c, mask))
+    return out
+
+
+def _beam_of(points: NDArray[np.float64], pts: NDArray[np.float64], idx: NDArray) -> list[int]:
+    """Beam index of each of `points` (which are rows of `pts`)."""
+    rows = np.argmin(cdist(points, pts), axis=1)
+    return [int(idx[r]) for r in rows]
+
+
 def _geometry(local: NDArray[np.float64]) -> shapely.Geometry:
     return Point(local[0]) if len(local) == 1 else LineString(local)
 
@@ -212,16 +237,26 @@ def measure_passage(
     """
     band = formation_width_m if band_m is None else band_m
     pts, idx = scan_points(pose, ranges, spec)
+    hidden = np.empty(0, dtype=int)  # beams that hit known robots: what is behind is unseen
     if ignore_xy is not None and ignore_radius_m > 0 and len(pts):
         others = np.asarray(ignore_xy, dtype=float).reshape(-1, 2)
         if len(others):
             far = (cdist(pts, others) > ignore_radius_m).all(axis=1)
+            hidden = idx[~far]
             pts, idx = pts[far], idx[far]
     frame = Pose2D(pose.x, pose.y, heading_rad)
     local = world_to_robot(frame, pts).reshape(-1, 2)
     inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
     full_circle = spec.fov_rad >= 2 * math.pi - 1e-9
-    raw = cluster_hits(pts[inside], idx[inside], robot_width_m, spec.beams, full_circle)
+    # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
+    # is its whole size (a long wall whose end pokes into the window is not a small post).
+    raw = []
+    for whole, mask in _clusters_with_mask(pts, idx, inside, robot_width_m, spec, full_circle):
+        runs = np.split(np.arange(len(mask)), np.flatnonzero(np.diff(mask.astype(int))) + 1)
+        for run in runs:
+            if mask[run[0]]:
+                part = whole.points[run]
+                raw.append(Cluster(_frozen(part), whole.extent_m, _frozen(part.mean(axis=0))))
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
     locals_ = [world_to_robot(frame, c.points).reshape(-1, 2) for c in raw]
@@ -279,11 +314,14 @@ def measure_passage(
         {i for p in neighbours if p.width_m < formation_width_m for i in p.clusters}
         | set(straddling)
     )
+    # A cluster next to a robot may be a fragment of something larger hidden behind it: its
+    # size is unknown, so it never counts as a small obstacle.
+    occluded = [_touches_beams(pose, c.points, spec, hidden) for c in clusters]
     scattered = (
         on_path
         and not blocked
         and len(constraining) >= 2
-        and all(clusters[i].extent_m <= robot_width_m for i in constraining)
+        and all(clusters[i].extent_m <= robot_width_m and not occluded[i] for i in constraining)
         and bool(np.all(_nearest_gaps([geoms[i] for i in constraining]) < formation_width_m))
     )
     far_end = None
@@ -338,3 +376,16 @@ def _side_openings(
             continue
         out.append(passage(a, b, (i, OPEN_SIDE)))
     return out
+
+
+def _touches_beams(
+    pose: Pose2D, points: NDArray[np.float64], spec: LidarSpec, beams: NDArray[np.int64]
+) -> bool:
+    """Whether any of `points` was seen by a beam next to (or in) the set `beams`."""
+    if len(beams) == 0 or len(points) == 0:
+        return False
+    bearing = np.arctan2(points[:, 1] - pose.y, points[:, 0] - pose.x) - pose.theta
+    diff = np.abs((spec.angles()[None, :] - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi)
+    own = np.argmin(diff, axis=1)
+    near = (own[:, None] + np.array([-1, 0, 1])[None, :]) % spec.beams
+    return bool(np.isin(near, beams).any())
