@@ -36,9 +36,8 @@ from swarm.params import Mission
 from swarm.perception import measure_passage
 from swarm.strategy import (
     BLOCKED,
-    HETEROGENEOUS,
-    ISOMORPHIC,
     KEEP,
+    SCATTER,
     Decision,
     ModeState,
     assign_slots,
@@ -365,10 +364,15 @@ class RobotBrain:
         if at_goal or blocked:
             return self._safe(Twist(0.0, 0.0), None, sensors), out, events
         aim = target
-        if applied.sigma in (ISOMORPHIC, HETEROGENEOUS) and applied.waypoint is not None:
-            w = world_to_robot(self.pose, list(applied.waypoint))
-            if w[0] > 0.5:
-                aim = applied.waypoint
+        if applied.sigma != SCATTER and applied.waypoint is not None:
+            # Put the formation's lateral centre, not the leader, on the passage's centre: an
+            # asymmetric shape (a triangle of four) only fits a tight gap that way.
+            ys = applied.matrix.slots()[:, 1] - applied.matrix.slot(self.nrid)[1]
+            centre = 0.5 * (float(ys.max()) + float(ys.min()))
+            wx, wy = applied.waypoint
+            shifted = (wx + centre * math.sin(path_dir), wy - centre * math.cos(path_dir))
+            if world_to_robot(self.pose, list(shifted))[0] > 0.5:
+                aim = shifted
         lag = max((q.error for n, q in fresh.items() if n in applied.matrix.nrids), default=0.0)
         factor = float(np.clip(1.0 - (lag - LAG_SLOW_M) / (LAG_STOP_M - LAG_SLOW_M), 0.0, 1.0))
         cruise = CRUISE_FRACTION * m.robot.v_max * factor

@@ -246,6 +246,7 @@ def measure_passage(
             pts, idx = pts[far], idx[far]
     frame = Pose2D(pose.x, pose.y, heading_rad)
     local = world_to_robot(frame, pts).reshape(-1, 2)
+    all_hits = shapely.MultiPoint(local) if len(local) else shapely.GeometryCollection()
     inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
     full_circle = spec.fov_rad >= 2 * math.pi - 1e-9
     # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
@@ -295,7 +296,9 @@ def measure_passage(
     if passable:
         bottleneck = min(passable, key=lambda p: p.width_m)
     elif on_path:
-        candidates += _side_openings(locals_, geoms, straddling, band, robot_width_m, passage)
+        candidates += _side_openings(
+            locals_, geoms, straddling, band, robot_width_m, passage, all_hits
+        )
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
     blocked = on_path and not any(p.width_m >= robot_width_m for p in candidates)
@@ -356,8 +359,10 @@ def _side_openings(
     band: float,
     robot_width_m: float,
     passage: Callable[[ArrayLike, ArrayLike, tuple[int, int]], Passage],
+    all_hits: shapely.Geometry,
 ) -> list[Passage]:
-    """Openings beside the outermost dead-ahead clusters, bounded by the band edge."""
+    """Openings beside the outermost dead-ahead clusters, bounded by the band edge; only those
+    in sight: no hit of the whole scan (inside the window or not) near the way there."""
     out: list[Passage] = []
     if not straddling:
         return out
@@ -372,7 +377,7 @@ def _side_openings(
         if abs(b[1] - a[1]) < robot_width_m:
             continue
         sight = LineString([(0.0, 0.0), tuple((a + b) / 2)])
-        if any(g.intersects(sight) for g in geoms):
+        if any(g.intersects(sight) for g in geoms) or sight.distance(all_hits) < robot_width_m / 2:
             continue
         out.append(passage(a, b, (i, OPEN_SIDE)))
     return out
