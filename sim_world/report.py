@@ -101,7 +101,7 @@ class RunRecorder:
         self.alive_hist.append(np.array([n in live for n in self.index]))
         self.errors.append(err)
         self.sigmas.append(formation.sigma if formation is not None else 0)
-        self.rhos.append(_num(formation.rho) if formation is not None else math.nan)
+        self.rhos.append(float(formation.rho) if formation is not None else math.nan)  # may be inf
 
     def leader_at_goal(self, sim: WorldSim, formation: FormationMsg | None) -> bool:
         if formation is None or formation.leader not in self.index:
@@ -136,6 +136,7 @@ class RunRecorder:
         rejected: dict[str, int],
         dead: set[int],
         formation: FormationMsg | None = None,
+        stats: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Write report.json, events.jsonl and trajectory.npz; return the report."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -180,6 +181,7 @@ class RunRecorder:
                 for n, i in self.index.items()
             },
             "rejected_messages": dict(rejected),
+            "timing": _timing(stats or {}),
         }
         (self.out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         with (self.out_dir / "events.jsonl").open("w") as fh:
@@ -196,7 +198,7 @@ class RunRecorder:
                 alive=np.asarray(self.alive_hist),
                 error=np.asarray(self.errors),
                 sigma=np.asarray(self.sigmas),
-                rho=np.asarray(self.rhos),
+                rho=np.asarray(self.rhos, dtype=float),
                 nrids=np.asarray(list(self.index)),
             )
         return report
@@ -205,3 +207,20 @@ class RunRecorder:
 def _num(v: float) -> float | None:
     """JSON-safe number: None for inf/nan."""
     return round(float(v), 4) if math.isfinite(v) else None
+
+
+def _timing(stats: dict[str, Any]) -> dict[str, Any]:
+    """Tick round trip (sensors published -> last command in) and realtime misses."""
+    rt = np.asarray(stats.get("round_trip_s", []), dtype=float) * 1e3
+    out: dict[str, Any] = {
+        "late_commands": int(stats.get("late_cmds", 0)),
+        "missed_ticks": int(stats.get("missed_ticks", 0)),
+    }
+    if len(rt):
+        out["tick_round_trip_ms"] = {
+            "p50": round(float(np.percentile(rt, 50)), 3),
+            "p99": round(float(np.percentile(rt, 99)), 3),
+            "max": round(float(rt.max()), 3),
+            "n": len(rt),
+        }
+    return out

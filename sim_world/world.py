@@ -21,6 +21,8 @@ import numpy as np
 import zenoh
 
 from sim_world.physics import WorldSim
+from sim_world.plots import write_plots
+from sim_world.recording import RunRecording, open_recording
 from sim_world.report import RunRecorder
 from sim_world.scenario import Scenario
 from swarm.keys import Keys, nrid_from_key
@@ -56,6 +58,9 @@ class WorldConfig:
     stale_cmd_s: float = 0.5  # [s] wall clock, realtime watchdog
     startup_timeout_s: float = 30.0  # [s] wall clock to wait for the scenario's robots
     resume: bool = False
+    record: bool = True  # write run.rrd (needs the viz extra) and the plots
+    record_all_scans: bool = False  # every robot's lidar hits in the recording, not the leader's
+    viewer_url: str | None = None  # also stream the recording to this rerun gRPC proxy
 
 
 @dataclass
@@ -112,6 +117,8 @@ class WorldProcess:
         self.recorder = RunRecorder(sc, cfg.out_dir)
         self.index = {n: i for i, n in enumerate(sc.mission.nrids)}
         self.dead: set[int] = set()
+        self.stats: dict = {"round_trip_s": [], "late_cmds": 0, "missed_ticks": 0}
+        self.recording: RunRecording | None = None
 
     # -- Zenoh callbacks ---------------------------------------------------------------------
     def _on_cmd(self, sample: zenoh.Sample) -> None:
@@ -165,6 +172,13 @@ class WorldProcess:
         self._mission_payload = encode(MissionMsg(sc.mission))
         wall0 = time.monotonic()
         outcome = "interrupted"
+        if self.cfg.record:
+            self.recording = open_recording(
+                sc,
+                self.cfg.out_dir,
+                all_scans=self.cfg.record_all_scans,
+                viewer_url=self.cfg.viewer_url,
+            )
         try:
             with open_session(self.cfg.zenoh) as session:
                 entities = [
@@ -196,7 +210,12 @@ class WorldProcess:
                 events=self.inbox.events,
                 rejected=self.inbox.rejected,
                 dead=self.dead,
+                stats=self.stats,
             )
+            if self.recording is not None:
+                self.recording.close(outcome, self.inbox.events)
+            if self.cfg.record:
+                write_plots(self.cfg.out_dir, sc, report)  # never raises: the report is safe
         return 0 if report["success"] else 1
 
     def _wait_for_robots(self) -> str:
@@ -261,21 +280,26 @@ class WorldProcess:
                         scans[i].astype(np.float32),
                     )
                 )
+            published_at = time.monotonic()
             if self.cfg.realtime:
                 next_wall += period
+                if published_at > next_wall:
+                    self.stats["missed_ticks"] += 1  # this tick started after its slot ended
                 self._collect_until(next_wall, tick, live, last_cmd_wall, lockstep=False)
                 now = time.monotonic()
                 for nrid, seen in last_cmd_wall.items():
                     if now - seen > self.cfg.stale_cmd_s:
                         self.sim.set_wheels(nrid, 0.0, 0.0)
             else:
-                self._collect_until(
+                answered = self._collect_until(
                     time.monotonic() + self.cfg.cmd_timeout_s,
                     tick,
                     live,
                     last_cmd_wall,
                     lockstep=True,
                 )
+                if answered is not None:
+                    self.stats["round_trip_s"].append(answered - published_at)
             for nrid in self.dead:
                 self.sim.set_wheels(nrid, 0.0, 0.0)
             result = self.sim.step()
@@ -291,6 +315,8 @@ class WorldProcess:
             with self.inbox.lock:
                 formation = self.inbox.formation
             self.recorder.tick(self.sim, formation, live)
+            if self.recording is not None:
+                self.recording.tick(self.sim, formation, live, scans, self.inbox.events)
             self._publish.truth(
                 TruthMsg(
                     result.tick,
@@ -332,21 +358,28 @@ class WorldProcess:
         last_cmd_wall: dict[int, float],
         *,
         lockstep: bool,
-    ) -> None:
-        """Apply commands as they arrive; in lockstep stop as soon as every live robot answered."""
+    ) -> float | None:
+        """Apply commands as they arrive; in lockstep stop as soon as every live robot answered.
+
+        Returns when (monotonic) the last live robot answered this tick, None if one did not.
+        """
         waiting = set(live)
+        last = None
         while True:
             remaining = deadline - time.monotonic()
             if lockstep and not waiting:
-                return
+                return last
             if remaining <= 0:
-                return
+                return None
             try:
                 msg, seen = self.inbox.cmds.get(timeout=remaining)
             except queue.Empty:
-                return
-            if lockstep and msg.tick != tick:
-                continue  # a late answer to an earlier tick: stale
+                return None
+            if msg.tick != tick:
+                self.stats["late_cmds"] += 1
+                if lockstep:
+                    continue  # a late answer to an earlier tick: stale
+            last = seen
             self.sim.set_wheels(msg.nrid, msg.w_left, msg.w_right)
             last_cmd_wall[msg.nrid] = seen
             waiting.discard(msg.nrid)
