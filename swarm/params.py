@@ -6,6 +6,7 @@ needs nothing but its nRID, and gets the rest from here.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ class LidarSpec:
         return beam_angles(self.beams, self.fov_rad)
 
 
+@functools.lru_cache(maxsize=32)
 def beam_angles(beams: int, fov_rad: float) -> NDArray[np.float64]:
     """Beam angles [rad] relative to the robot's heading, ascending (counter-clockwise).
 
@@ -41,10 +43,13 @@ def beam_angles(beams: int, fov_rad: float) -> NDArray[np.float64]:
     [-1.5708, 0.0, 1.5708]
     """
     if fov_rad >= 2 * math.pi - 1e-9:
-        return -math.pi + np.arange(beams) * (2 * math.pi / beams)
-    if beams == 1:
-        return np.zeros(1)
-    return np.linspace(-fov_rad / 2, fov_rad / 2, beams)
+        out = -math.pi + np.arange(beams) * (2 * math.pi / beams)
+    elif beams == 1:
+        out = np.zeros(1)
+    else:
+        out = np.linspace(-fov_rad / 2, fov_rad / 2, beams)
+    out.setflags(write=False)  # cached and shared: read-only
+    return out
 
 
 @dataclass(frozen=True)

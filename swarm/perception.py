@@ -81,8 +81,7 @@ class Cluster:
         5.0
         """
         p = _frozen(np.reshape(points, (-1, 2)))
-        extent = float(pdist(p).max()) if len(p) > 1 else 0.0
-        return cls(points=p, extent_m=extent, centroid=_frozen(p.mean(axis=0)))
+        return cls(points=p, extent_m=_extent(p), centroid=_frozen(p.mean(axis=0)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,15 +160,30 @@ def cluster_hits(
     bi = np.asarray(beam_index, dtype=np.int64).reshape(-1)
     if len(bi) != len(p):
         raise ValueError(f"cluster_hits: {len(p)} points but {len(bi)} beam indices")
+    return [Cluster.of(p[g]) for g in _groups(p, bi, gap_m, beams, full_circle)]
+
+
+def _groups(
+    p: NDArray[np.float64], bi: NDArray[np.int64], gap_m: float, beams: int, full_circle: bool
+) -> list[NDArray[np.int64]]:
+    """Row indices of `p` per cluster, each in beam order (see `cluster_hits`)."""
     if len(p) == 0:
         return []
     order = np.argsort(np.mod(bi, beams), kind="stable")
-    p = p[order]
-    step = np.hypot(*np.diff(p, axis=0).T)
-    groups = np.split(np.arange(len(p)), np.flatnonzero(step >= gap_m) + 1)
-    if full_circle and len(groups) > 1 and math.dist(p[-1], p[0]) < gap_m:
+    q = p[order]
+    step = np.hypot(*np.diff(q, axis=0).T)
+    groups = np.split(np.arange(len(q)), np.flatnonzero(step >= gap_m) + 1)
+    if full_circle and len(groups) > 1 and math.dist(q[-1], q[0]) < gap_m:
         groups = [np.concatenate([groups[-1], groups[0]]), *groups[1:-1]]
-    return [Cluster.of(p[g]) for g in groups]
+    return [order[g] for g in groups]
+
+
+def _extent(points: NDArray[np.float64]) -> float:
+    """Largest distance between two points [m], over their convex hull (few vertices)."""
+    if len(points) < 2:
+        return 0.0
+    hull = shapely.get_coordinates(shapely.MultiPoint(points).convex_hull)
+    return float(pdist(hull).max()) if len(hull) > 1 else 0.0
 
 
 def _clusters_with_mask(
@@ -179,22 +193,14 @@ def _clusters_with_mask(
     gap_m: float,
     spec: LidarSpec,
     full_circle: bool,
-) -> list[tuple[Cluster, NDArray[np.bool_]]]:
-    """Whole-scan clusters, each with the in-window flag of its points (in cluster order)."""
-    flag = {int(b): bool(f) for b, f in zip(idx, inside, strict=True)}
+) -> list[tuple[Cluster, NDArray[np.bool_], NDArray[np.int64]]]:
+    """Whole-scan clusters with the in-window flag and the beam of each point (cluster order)."""
     out = []
-    for c in cluster_hits(pts, idx, gap_m, spec.beams, full_circle):
-        beams = _beam_of(c.points, pts, idx)
-        mask = np.array([flag[b] for b in beams], dtype=bool)
+    for g in _groups(pts, idx, gap_m, spec.beams, full_circle):
+        mask = inside[g]
         if mask.any():
-            out.append((c, mask))
+            out.append((Cluster.of(pts[g]), mask, idx[g]))
     return out
-
-
-def _beam_of(points: NDArray[np.float64], pts: NDArray[np.float64], idx: NDArray) -> list[int]:
-    """Beam index of each of `points` (which are rows of `pts`)."""
-    rows = np.argmin(cdist(points, pts), axis=1)
-    return [int(idx[r]) for r in rows]
 
 
 def _geometry(local: NDArray[np.float64]) -> shapely.Geometry:
@@ -251,19 +257,23 @@ def measure_passage(
     full_circle = spec.fov_rad >= 2 * math.pi - 1e-9
     # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
     # is its whole size (a long wall whose end pokes into the window is not a small post).
-    raw = []
-    for whole, mask in _clusters_with_mask(pts, idx, inside, robot_width_m, spec, full_circle):
+    raw, raw_beams = [], []
+    for whole, mask, beams in _clusters_with_mask(
+        pts, idx, inside, robot_width_m, spec, full_circle
+    ):
         runs = np.split(np.arange(len(mask)), np.flatnonzero(np.diff(mask.astype(int))) + 1)
         for run in runs:
             if mask[run[0]]:
                 part = whole.points[run]
                 raw.append(Cluster(_frozen(part), whole.extent_m, _frozen(part.mean(axis=0))))
+                raw_beams.append(beams)
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
     locals_ = [world_to_robot(frame, c.points).reshape(-1, 2) for c in raw]
     bearing = [float(np.arctan2(q[:, 1], q[:, 0]).mean()) for q in locals_]
     order = np.argsort(bearing, kind="stable")
     clusters = tuple(raw[i] for i in order)
+    cluster_beams = [raw_beams[i] for i in order]
     locals_ = [locals_[i] for i in order]
     geoms = [_geometry(q) for q in locals_]
 
@@ -319,7 +329,8 @@ def measure_passage(
     )
     # A cluster next to a robot may be a fragment of something larger hidden behind it: its
     # size is unknown, so it never counts as a small obstacle.
-    occluded = [_touches_beams(pose, c.points, spec, hidden) for c in clusters]
+    hidden_near = np.unique(np.mod(hidden[:, None] + np.array([-1, 0, 1]), spec.beams))
+    occluded = [bool(np.isin(b, hidden_near).any()) for b in cluster_beams]
     scattered = (
         on_path
         and not blocked
@@ -381,16 +392,3 @@ def _side_openings(
             continue
         out.append(passage(a, b, (i, OPEN_SIDE)))
     return out
-
-
-def _touches_beams(
-    pose: Pose2D, points: NDArray[np.float64], spec: LidarSpec, beams: NDArray[np.int64]
-) -> bool:
-    """Whether any of `points` was seen by a beam next to (or in) the set `beams`."""
-    if len(beams) == 0 or len(points) == 0:
-        return False
-    bearing = np.arctan2(points[:, 1] - pose.y, points[:, 0] - pose.x) - pose.theta
-    diff = np.abs((spec.angles()[None, :] - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi)
-    own = np.argmin(diff, axis=1)
-    near = (own[:, None] + np.array([-1, 0, 1])[None, :]) % spec.beams
-    return bool(np.isin(near, beams).any())

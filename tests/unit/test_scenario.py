@@ -31,6 +31,7 @@ EXPECTED_BUILTINS = [
     "corridor",
     "dead-end",
     "formation-init",
+    "leader-loss",
     "narrow",
     "open-field",
     "paper-fig16",
