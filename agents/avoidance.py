@@ -16,6 +16,8 @@ from numpy.typing import NDArray
 from swarm.kinematics import Twist
 
 _V_FRACTIONS = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
+HARD_MARGIN_M = 0.05  # [m] never plan closer than this to an obstacle's surface
+SQUEEZE_SLACK_M = 0.03  # [m] how much closer a squeezed robot may get to slide out
 ACCEPT_MARGIN_M = 0.1  # [m] spare clearance for the command to pass unchanged
 STALL_PRICE_M = 0.5  # [m] what standing still costs, in metres of progress, far from the goal
 
@@ -80,8 +82,10 @@ def avoid(
     ws = np.tile(np.linspace(-p.w_max, p.w_max, p.omega_samples), len(_V_FRACTIONS))
     paths = arc_rollout(vs, ws, p.horizon_s, p.steps)
     clear = clearance_along(paths, pts)
-    # Already closer than `need` (squeezed): accept any candidate that does not get closer.
-    feasible = clear >= min(need, now_clear - 1e-3)
+    # Already closer than `need` (squeezed): accept a candidate that gets at most a little
+    # closer (sliding along the obstacle), never below a hard floor beside the body.
+    floor = p.body_radius_m + HARD_MARGIN_M
+    feasible = clear >= max(floor, min(need, now_clear) - SQUEEZE_SLACK_M)
     if not feasible.any():
         # Nothing keeps clear: turn in place toward the most open side.
         k = int(np.argmax(np.where(vs == 0.0, clear, -np.inf)))

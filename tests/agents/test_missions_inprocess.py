@@ -1,0 +1,62 @@
+"""The robots' decision logic over whole missions, in one process and without Zenoh.
+
+WorldSim stands in for the world and one RobotBrain per robot for the robot processes, in
+lockstep: the same code the processes run, minus the transport, so losses at chosen instants
+are cheap to test. The real-process versions are in tests/integration.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sim_world.report import RunRecorder
+from sim_world.scenario import load_scenario
+from tests.support.inprocess import InProcessRun
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _fly(name: str, kills: dict[float, int], tmp_path: Path) -> tuple[InProcessRun, dict, bool]:
+    sc = load_scenario(name)
+    run = InProcessRun(sc)
+    rec = RunRecorder(sc, tmp_path)
+    pending = sorted(kills.items())
+    done = False
+    while run.sim.t < sc.duration_s and not done:
+        while pending and run.sim.t >= pending[0][0]:
+            run.kill(pending.pop(0)[1])
+        run.step()
+        live = set(run.index) - run.dead
+        rec.tick(run.sim, run.formation, live)
+        done = rec.mission_done(run.sim, run.formation, live)
+    report = rec.finish(
+        sim=run.sim, outcome="x", wall_time_s=0.0, events=[], rejected={}, dead=run.dead
+    )
+    return run, report, done
+
+
+@pytest.mark.parametrize("kill_at", [45.0, 110.0])
+def test_leader_loss_in_a_zone_is_taken_over_and_the_mission_completes(tmp_path, kill_at):
+    """Killed on entering the shrink zone, or while the formation changes into a column."""
+    run, rep, done = _fly("paper-fig16", {kill_at: 1}, tmp_path)
+    assert done, f"mission not completed by t = {run.sim.t:.0f} s"
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert [(x["nrid"], x["epoch"]) for x in rep["leaders"]] == [(1, 1), (2, 2)]
+
+
+def test_two_successive_leader_losses_leave_three_to_finish(tmp_path):
+    run, rep, done = _fly("paper-fig16", {60.0: 1, 150.0: 2}, tmp_path)
+    assert done
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert [x["nrid"] for x in rep["leaders"]] == [1, 2, 3]
+    assert sorted(run.formation.matrix.nrids) == [3, 4, 5]
+
+
+def test_follower_loss_reforms_and_the_body_is_avoided(tmp_path):
+    run, rep, done = _fly("narrow", {20.0: 3}, tmp_path)
+    assert done
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert sorted(run.formation.matrix.nrids) == [1, 2, 4, 5]
+    assert rep["leaders"] == [{"t": pytest.approx(0.1), "nrid": 1, "epoch": 1}]
