@@ -176,3 +176,16 @@ def wheel_travel_to_ticks(
     )
     ticks = np.floor(exact)
     return ticks.astype(np.int64), exact - ticks
+
+
+def pairwise_distances(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Euclidean distances (n, m) [m] between point sets a (n, 2) and b (m, 2).
+
+    numpy rather than scipy.spatial: importing scipy.spatial costs a robot process ~35 MB.
+
+    >>> pairwise_distances([[0, 0]], [[3, 4], [0, 1]]).tolist()
+    [[5.0, 1.0]]
+    """
+    a = np.asarray(a, dtype=float).reshape(-1, 2)
+    b = np.asarray(b, dtype=float).reshape(-1, 2)
+    return np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])

@@ -49,10 +49,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.distance import cdist, pdist
 from shapely.geometry import LineString, Point
 
-from swarm.kinematics import Pose2D, robot_to_world, world_to_robot
+from swarm.kinematics import Pose2D, pairwise_distances, robot_to_world, world_to_robot
 from swarm.params import LidarSpec
 
 NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
@@ -183,7 +182,7 @@ def _extent(points: NDArray[np.float64]) -> float:
     if len(points) < 2:
         return 0.0
     hull = shapely.get_coordinates(shapely.MultiPoint(points).convex_hull)
-    return float(pdist(hull).max()) if len(hull) > 1 else 0.0
+    return float(pairwise_distances(hull, hull).max()) if len(hull) > 1 else 0.0
 
 
 def _clusters_with_mask(
@@ -247,7 +246,7 @@ def measure_passage(
     if ignore_xy is not None and ignore_radius_m > 0 and len(pts):
         others = np.asarray(ignore_xy, dtype=float).reshape(-1, 2)
         if len(others):
-            far = (cdist(pts, others) > ignore_radius_m).all(axis=1)
+            far = (pairwise_distances(pts, others) > ignore_radius_m).all(axis=1)
             hidden = idx[~far]
             pts, idx = pts[far], idx[far]
     frame = Pose2D(pose.x, pose.y, heading_rad)

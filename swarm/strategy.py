@@ -25,8 +25,6 @@ from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
-from scipy.spatial.distance import cdist
 
 from swarm.formation import (
     SHAPES,
@@ -38,6 +36,7 @@ from swarm.formation import (
     min_scale,
     threshold_ratio,
 )
+from swarm.kinematics import pairwise_distances
 from swarm.perception import PassageReport
 
 KEEP, ISOMORPHIC, HETEROGENEOUS, SCATTER, BLOCKED = 0, 1, 2, 3, -1
@@ -112,7 +111,11 @@ def assign_slots(
         rel = np.array([np.asarray(positions[k], dtype=float) - p0 for k in others])
         slot_ids = [j for j in target.nrids if j != root]
         slots = np.array([target.slot(j) - target.slot(root) for j in slot_ids])
-        rows, cols = linear_sum_assignment(cdist(rel, slots, "sqeuclidean"))
+        # Imported here: scipy.optimize pulls in most of scipy (~45 MB), which a robot process
+        # only needs when it leads.
+        from scipy.optimize import linear_sum_assignment
+
+        rows, cols = linear_sum_assignment(pairwise_distances(rel, slots) ** 2)
         mapping.update({slot_ids[c]: others[r] for r, c in zip(rows, cols, strict=True)})
     return target.relabelled(mapping)
 

@@ -1,0 +1,164 @@
+"""How fast a whole mission runs over Zenoh, next to the floor Zenoh itself sets.
+
+Runs `paper-fig16` in lockstep (world + five robot processes on loopback, exactly what
+`swarm up` starts) and prints simulated seconds per wall second, the tick round trip (sensors
+published -> last command received, measured by the world) p50/p99/max, and CPU seconds and
+peak RSS per robot process. In the same run it measures a bare Zenoh ping-pong between two
+Python processes with the same payload sizes (a sensors message out, a command back) and prints
+our round trip as a ratio to that floor.
+
+    .venv/bin/python benchmarks/bench_mission.py [--scenario paper-fig16] [--pings 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._procs import ProcSample, sample  # noqa: E402
+from launcher.up import end_process, spawn  # noqa: E402
+from sim_world.scenario import load_scenario  # noqa: E402
+from swarm.messages import CmdMsg, SensorsMsg, encode  # noqa: E402
+from swarm.transport import free_tcp_port  # noqa: E402
+
+PONG = r"""
+import sys, zenoh
+from swarm.transport import local_options, open_session
+port, size = int(sys.argv[1]), int(sys.argv[2])
+reply = b"x" * size
+with open_session(local_options(port, listen=False)) as s:
+    pub = s.declare_publisher("bench/pong")
+    sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(reply))
+    token = s.liveliness().declare_token("bench/pong/alive")
+    sys.stdin.read()  # until the parent closes our stdin
+"""
+
+
+def ping_pong(n: int, out_size: int, back_size: int) -> np.ndarray:
+    """Round trips [ms] of `n` pings of out_size bytes answered with back_size bytes."""
+    import queue
+    import threading
+
+    from swarm.transport import local_options, open_session
+
+    port = free_tcp_port()
+    arrived: queue.Queue = queue.Queue()
+    with open_session(local_options(port, listen=True)) as s:
+        up = threading.Event()
+        s.liveliness().declare_subscriber("bench/pong/alive", lambda _s: up.set(), history=True)
+        sub = s.declare_subscriber("bench/pong", lambda _s: arrived.put(time.perf_counter()))
+        pub = s.declare_publisher("bench/ping")
+        pong = subprocess.Popen(
+            [sys.executable, "-c", PONG, str(port), str(back_size)],
+            stdin=subprocess.PIPE,
+            cwd=ROOT,
+        )
+        try:
+            if not up.wait(30):
+                raise RuntimeError("the pong process did not come up")
+            payload = b"x" * out_size
+            rtt = []
+            for _ in range(n + 100):
+                t0 = time.perf_counter()
+                pub.put(payload)
+                rtt.append((arrived.get(timeout=5) - t0) * 1e3)
+            return np.asarray(rtt[100:])
+        finally:
+            pong.stdin.close()
+            pong.wait(10)
+            sub.undeclare()
+
+
+def run_mission(scenario: str, out: Path) -> tuple[dict, dict[str, ProcSample], float]:
+    sc = load_scenario(scenario)
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
+    cli = [sys.executable, "-m", "launcher.cli"]
+    procs = {
+        "world": spawn(
+            [
+                *cli,
+                "world",
+                "--scenario",
+                str(sc.path),
+                "--out",
+                str(out),
+                "--listen",
+                endpoint,
+                *common,
+            ],
+            out.parent / "world.log",
+        )
+    }
+    for s in sc.mission.starts:
+        procs[f"robot{s.nrid}"] = spawn(
+            [*cli, "robot", "--nrid", str(s.nrid), "--connect", endpoint, *common],
+            out.parent / f"robot{s.nrid}.log",
+        )
+    stats = {name: ProcSample() for name in procs}
+    t0 = time.monotonic()
+    try:
+        while procs["world"].poll() is None:
+            for name, p in procs.items():
+                sample(p.pid, stats[name])
+            time.sleep(0.2)  # sampling period of /proc, not synchronisation
+            if time.monotonic() - t0 > 900:
+                raise RuntimeError("mission did not end within 900 s")
+        wall = time.monotonic() - t0
+    finally:
+        for p in procs.values():
+            end_process(p)
+    return json.loads((out / "report.json").read_text()), stats, wall
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper-fig16")
+    ap.add_argument("--pings", type=int, default=3000)
+    args = ap.parse_args()
+    sc = load_scenario(args.scenario)
+    beams = sc.mission.robot.lidar.beams
+    sensors = len(encode(SensorsMsg(1, 1, 0.1, 10, 10, np.zeros(beams, np.float32))))
+    cmd = len(encode(CmdMsg(1, 1, 1, 1.0, 1.0)))
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        report, stats, wall = run_mission(args.scenario, out)
+    floor = ping_pong(args.pings, sensors, cmd)
+    rt = report["timing"].get("tick_round_trip_ms", {})
+    print(
+        f"scenario {args.scenario}: success={report['success']}  "
+        f"sim {report['sim_time']:.1f} s in wall {report['wall_time']:.1f} s "
+        f"-> {report['sim_time'] / report['wall_time']:.1f}x real time"
+    )
+    print(
+        f"tick round trip (world: sensors out -> last command in), n={rt.get('n')}: "
+        f"p50 {rt.get('p50')} ms  p99 {rt.get('p99')} ms  max {rt.get('max')} ms"
+    )
+    p50, p99 = np.percentile(floor, 50), np.percentile(floor, 99)
+    print(
+        f"bare zenoh ping-pong ({sensors} B out, {cmd} B back), n={len(floor)}: "
+        f"p50 {p50:.3f} ms  p99 {p99:.3f} ms"
+    )
+    if rt:
+        print(f"ratio ours / floor: p50 {rt['p50'] / p50:.1f}x  p99 {rt['p99'] / p99:.1f}x")
+    print(f"{'process':>8} | {'CPU s':>6} | {'CPU % of wall':>13} | {'peak RSS MB':>11}")
+    for name, st in stats.items():
+        print(
+            f"{name:>8} | {st.cpu_s:6.1f} | {100 * st.cpu_s / wall:13.1f} | {st.peak_rss_mb:11.1f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
