@@ -36,6 +36,7 @@ from swarm.params import Mission
 from swarm.perception import measure_passage
 from swarm.strategy import (
     BLOCKED,
+    HETEROGENEOUS,
     KEEP,
     SCATTER,
     Decision,
@@ -82,6 +83,8 @@ class RobotBrain:
     _last_publish_t: float = -math.inf
     _published: FormationMsg | None = None
     _last_reassign_t: float = -math.inf
+    _nominal: FormationMatrix | None = None
+    _nominal_key: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
         p = self.mission.robot
@@ -158,12 +161,16 @@ class RobotBrain:
         if leader not in live:
             leader = successor(live)
         published = None
-        if leader == self.nrid:
+        leading = leader == self.nrid
+        if leading:
             twist, published, ev = self._lead(sensors, fresh, live)
             events += ev
             tracked = 0
         else:
+            self._nominal = None  # a leader-to-be assigns afresh
             twist, tracked = self._follow(sensors, fresh, live)
+            if tracked == 0:  # no slot yet (just rejoined) or nobody to track: wait in place
+                tracked = leader or 0
         self.twist = twist
         w_l, w_r = wheels_from_body(twist.v, twist.omega, p.wheel_radius_m, p.half_axle_m)
         self.seq += 1
@@ -176,7 +183,7 @@ class RobotBrain:
             theta=self.pose.theta,
             v=twist.v,
             omega=twist.omega,
-            role="leader" if tracked == 0 else "follower",
+            role="leader" if leading else "follower",
             leader=tracked,
             epoch=self.formation.epoch if self.formation is not None else 0,
             error=float(self.error),
@@ -272,8 +279,14 @@ class RobotBrain:
         if took_over:
             epoch += 1
             events.append(("leader", f"robot {self.nrid} leads, epoch {epoch}"))
-        nominal = self._nominal_for(live)
         positions = self._positions(fresh, live)
+        key = frozenset(live)
+        if took_over or self._nominal is None or self._nominal_key != key:
+            # The nominal shape for the live set, rooted at this leader, slots by least travel;
+            # kept until the live set changes so decisions do not relabel robots every tick.
+            self._nominal = assign_slots(positions, self._nominal_for(live), self.nrid)
+            self._nominal_key = key
+        nominal = self._nominal
         if took_over and cur is not None and self.mode is None:
             self.mode = self._inherited(cur)
         if self.mode is None or took_over or set(self.mode.applied.matrix.nrids) != live:
@@ -383,17 +396,27 @@ class RobotBrain:
     def _reassign(self, positions: dict[int, np.ndarray]) -> None:
         """Swap slots when that cuts the formation's total squared travel clearly (the leader
         turned, or robots crossed): a follower never fights its way through the others."""
-        assert self.mode is not None
-        cur = self.mode.applied.matrix
+        assert self.mode is not None and self._nominal is not None
+        applied = self.mode.applied
+        cur = applied.matrix
         if set(positions) != set(cur.nrids) or cur.n < 3:
             return
         best = assign_slots(positions, cur, self.nrid)
-        if _squared_travel(positions, best) < REASSIGN_GAIN * _squared_travel(positions, cur) - 0.5:
-            self.mode = replace(
-                self.mode,
-                applied=replace(self.mode.applied, matrix=best),
-                held=replace(self.mode.held, matrix=best),
-            )
+        if (
+            _squared_travel(positions, best)
+            >= REASSIGN_GAIN * _squared_travel(positions, cur) - 0.5
+        ):
+            return
+        if applied.sigma != HETEROGENEOUS and applied.shape == self.mission.shape:
+            # The same shape as the nominal (kept, shrunk or scattered): relabel the nominal
+            # too, or the next decision would bring the old labels back.
+            self._nominal = assign_slots(positions, self._nominal, self.nrid)
+            best = self._nominal if applied.scale == 1.0 else self._nominal.scaled(applied.scale)
+        self.mode = replace(
+            self.mode,
+            applied=replace(applied, matrix=best),
+            held=replace(self.mode.held, matrix=best),
+        )
 
     def _positions(self, fresh: dict[int, PoseMsg], live: set[int]) -> dict[int, np.ndarray]:
         """Every live robot's position in the leader's frame (for slot assignment); a robot

@@ -54,6 +54,9 @@ def cmd_world(args: argparse.Namespace) -> int:
         speed=args.speed,
         seed=args.seed if args.seed is not None else 0,
         startup_timeout_s=args.startup_timeout,
+        record=not args.no_record,
+        record_all_scans=args.record_all_scans,
+        viewer_url=args.viewer_url,
     )
     return run_world(cfg)
 
@@ -76,17 +79,40 @@ def cmd_up(args: argparse.Namespace) -> int:
     scenario = _load(args.scenario, args.seed)
     if args.speed <= 0:
         raise UsageError(f"--speed: expected a positive factor, got {args.speed}")
-    return run_up(
-        UpConfig(
-            scenario=scenario,
-            scenario_arg=args.scenario,
-            out=Path(args.out) if args.out else None,
-            realtime=args.realtime,
-            speed=args.speed,
-            seed=args.seed,
-            quiet=args.quiet,
+    from launcher.secure import SecureProfileError, certificate_backend
+
+    if args.secure and certificate_backend() is None:
+        raise UsageError(
+            "--secure: needs the cryptography package (pip install "
+            "'swarm-formation[secure]') or the openssl command"
         )
-    )
+    try:
+        return run_up(
+            UpConfig(
+                scenario=scenario,
+                scenario_arg=args.scenario,
+                out=Path(args.out) if args.out else None,
+                realtime=args.realtime,
+                speed=args.speed,
+                seed=args.seed,
+                quiet=args.quiet,
+                viewer=args.viewer,
+                secure=args.secure,
+                extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
+            )
+        )
+    except SecureProfileError as err:  # e.g. the router could not listen
+        print(f"swarm up: {err}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from launcher.view import ViewError, run_view
+
+    try:
+        return run_view(Path(args.run_dir), web=args.web, port=args.port)
+    except ViewError as err:
+        raise UsageError(str(err)) from None
 
 
 def cmd_scenarios(_args: argparse.Namespace) -> int:
@@ -105,6 +131,16 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     return run_monitor(_opts(args), once=args.once, duration_s=args.duration)
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from launcher.router import router_options, run_router
+    from swarm.transport import TransportConfigError
+
+    try:
+        return run_router(router_options(args))
+    except TransportConfigError as err:
+        raise UsageError(str(err)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm",
@@ -120,6 +156,15 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--speed", type=float, default=1.0, help="realtime speed factor")
     up.add_argument("--seed", type=int, default=None, help="seed for random starts and noise")
     up.add_argument("--quiet", action="store_true", help="no progress bar")
+    up.add_argument("--viewer", action="store_true", help="open the rerun viewer live")
+    up.add_argument(
+        "--secure",
+        action="store_true",
+        help="TLS with mutual authentication and zenoh access control, through a local router",
+    )
+    up.add_argument(
+        "--record-all-scans", action="store_true", help="record every robot's lidar hits"
+    )
     up.set_defaults(func=cmd_up)
 
     world = sub.add_parser("world", help="the world process alone")
@@ -134,6 +179,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=30.0,
         metavar="S",
         help="seconds to wait for the scenario's robots",
+    )
+    world.add_argument("--no-record", action="store_true", help="no run.rrd and no plots")
+    world.add_argument(
+        "--record-all-scans", action="store_true", help="record every robot's lidar hits"
+    )
+    world.add_argument(
+        "--viewer-url", default=None, metavar="URL", help="also stream to this rerun gRPC proxy"
     )
     _zenoh_args(world)
     world.set_defaults(func=cmd_world)
@@ -155,6 +207,16 @@ def build_parser() -> argparse.ArgumentParser:
     monitor.add_argument("--duration", type=float, default=None, metavar="S")
     _zenoh_args(monitor)
     monitor.set_defaults(func=cmd_monitor)
+
+    view = sub.add_parser("view", help="open a finished run in the rerun viewer")
+    view.add_argument("run_dir", help="run folder (holds run.rrd)")
+    view.add_argument("--web", action="store_true", help="web viewer on 127.0.0.1, not native")
+    view.add_argument("--port", type=int, default=0, help="web viewer port (0: a free one)")
+    view.set_defaults(func=cmd_view)
+
+    router = sub.add_parser("router", help="a Zenoh router joining networks (zenohd on real sites)")
+    _zenoh_args(router)
+    router.set_defaults(func=cmd_router)
 
     scen = sub.add_parser("scenarios", help="list the built-in scenarios")
     scen.set_defaults(func=cmd_scenarios)
