@@ -3,10 +3,24 @@
 It asks the world's queryable for its parameters and mission, declares its liveliness token,
 then answers every sensor message with a pose and a wheel command (DESIGN.md §5-6). Bad
 messages are dropped and counted; they never crash the process or move the robot.
+
+Malformed payloads fail `swarm.messages.decode`; well-formed ones that cannot be right on an
+open network fail the checks of `swarm.guard`. Both are counted per reason
+(``<key>_malformed`` or a reason of `swarm.guard.REASONS`), logged at a bounded rate, logged
+once more at exit, and published on the events key as an `EventMsg` of kind ``rejected``
+whose text is the counters as one JSON line (at most every REJECT_REPORT_S of simulated time,
+only when they changed, and at exit): the world keeps them in the run's ``events.jsonl``.
+
+Queries (the mission, the formation state) ask every queryable and keep every reply
+(``QueryTarget.ALL``, no consolidation): with zenoh's defaults one "complete" queryable of a
+stranger would be the only one asked. Two different well-formed missions are a conflict: the
+robot retries, and fails rather than fly a mission it cannot trust.
 """
 
 from __future__ import annotations
 
+import collections
+import json
 import logging
 import queue
 import signal
@@ -17,6 +31,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from agents.brain import RobotBrain
+from swarm.guard import FormationGuard, PoseGuard, RejectCounter, SensorsGuard, source_key
 from swarm.keys import Keys, nrid_from_key
 from swarm.kinematics import Pose2D
 from swarm.messages import (
@@ -36,7 +51,12 @@ from swarm.transport import ZenohOptions, open_session
 log = logging.getLogger("swarm.robot")
 
 MISSION_RETRY_S = 0.5  # [s] between queries while the world is not up yet
+RESUME_GAP_S = 0.5  # [s] wall clock without a tick: we may have been frozen or cut off
+FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
 PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
+REJECT_REPORT_S = 2.0  # [s] simulated, at most this often: the rejected counters as an event
+RECENT_FORMATIONS = 16  # formation payloads remembered: our own puts (a subscriber hears
+# them back) and states already accepted (the same state by put and by query reply)
 
 
 class RobotError(RuntimeError):
@@ -50,31 +70,70 @@ class _Inbox:
     heard: dict[int, float] = field(default_factory=dict)  # wall clock of the newest pose
     alive: set[int] = field(default_factory=set)
     formations: list[FormationMsg] = field(default_factory=list)
-    rejected: dict[str, int] = field(default_factory=dict)
+    counter: RejectCounter = field(default_factory=RejectCounter)
     lock: threading.Lock = field(default_factory=threading.Lock)
-    pose_writer: dict[int, str] = field(default_factory=dict)
+    obeyed_epoch: int = 0  # the epoch the brain obeys (updated every tick)
+    now_t: float | None = None  # [s] newest simulated time known (own sensors, peers' poses)
+    own_formations: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=RECENT_FORMATIONS)
+    )
+    seen_formations: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=RECENT_FORMATIONS)
+    )
 
-    def reject(self, what: str, err: Exception) -> None:
+    @property
+    def rejected(self) -> dict[str, int]:
         with self.lock:
-            n = self.rejected.get(what, 0) + 1
-            self.rejected[what] = n
+            return dict(self.counter.counts)
+
+    def reject(self, reason: str, err: Exception | str) -> None:
+        """Count one dropped message; logs the 1st, 2nd, 4th, 8th... of each reason."""
+        with self.lock:
+            n = self.counter.add(reason)
         if n & (n - 1) == 0:
-            log.warning("dropped malformed %s message (%d so far): %s", what, n, err)
+            log.warning("dropped %s message (%d so far): %s", reason, n, err)
 
 
-def fetch_mission(session: zenoh.Session, keys: Keys, timeout_s: float) -> Mission:
-    """Ask the world's queryable for the mission, retrying until `timeout_s` runs out."""
+def query_all(session: zenoh.Session, key: str, timeout_s: float) -> list[bytes]:
+    """Payloads of every reply from every queryable on `key` (no consolidation)."""
+    out = []
+    for reply in session.get(
+        key,
+        target=zenoh.QueryTarget.ALL,
+        consolidation=zenoh.ConsolidationMode.NONE,
+        timeout=timeout_s,
+    ):
+        if reply.ok is not None:
+            out.append(reply.ok.payload.to_bytes())
+    return out
+
+
+def fetch_mission(
+    session: zenoh.Session, keys: Keys, timeout_s: float, inbox: _Inbox | None = None
+) -> Mission:
+    """Ask the world's queryable for the mission, retrying until `timeout_s` runs out.
+
+    Malformed replies are counted (``mission_malformed``) and skipped; two different
+    well-formed missions (``mission_conflict``) are not trusted: ask again.
+    """
+    inbox = inbox if inbox is not None else _Inbox()
     deadline = time.monotonic() + timeout_s
     last = "no reply"
     while time.monotonic() < deadline:
-        for reply in session.get(keys.mission, timeout=min(2.0, timeout_s)):
-            if reply.ok is None:
-                last = "error reply"
-                continue
+        found: dict[bytes, Mission] = {}
+        for payload in query_all(session, keys.mission, min(2.0, timeout_s)):
             try:
-                return decode(MissionMsg, reply.ok.payload.to_bytes()).mission
+                mission = decode(MissionMsg, payload).mission
             except DecodeError as err:
+                inbox.reject("mission_malformed", err)
                 last = str(err)
+                continue
+            found.setdefault(encode(MissionMsg(mission)), mission)
+        if len(found) == 1:
+            return next(iter(found.values()))
+        if len(found) > 1:
+            last = f"{len(found)} different missions offered"
+            inbox.reject("mission_conflict", last)
         time.sleep(MISSION_RETRY_S)
     raise RobotError(f"no world answered on {keys.mission} within {timeout_s:.0f} s ({last})")
 
@@ -87,36 +146,47 @@ class RobotProcess:
         self.inbox = _Inbox()
         self.stop = threading.Event()
         self.mission_timeout_s = mission_timeout_s
+        # set up in run(), once the mission is known, before any subscriber is declared
+        self.pose_guard: PoseGuard
+        self.sensors_guard: SensorsGuard
+        self.formation_guard: FormationGuard
 
     # -- callbacks (Zenoh threads) -------------------------------------------------------
     def _on_sensors(self, sample: zenoh.Sample) -> None:
         try:
             msg = decode(SensorsMsg, sample.payload.to_bytes())
         except DecodeError as err:
-            self.inbox.reject("sensors", err)
+            self.inbox.reject("sensors_malformed", err)
             return
-        if msg.nrid != self.nrid:
-            self.inbox.reject("sensors", DecodeError(f"sensors for nRID {msg.nrid}"))
+        with self.inbox.lock:
+            why = self.sensors_guard.check(msg, time.monotonic())
+        if why is not None:
+            self.inbox.reject(why, f"sensors nRID {msg.nrid} tick {msg.tick} t {msg.t}")
             return
         try:
             self.inbox.sensors.put_nowait(msg)
         except queue.Full:
-            self.inbox.reject("sensors", DecodeError("sensor queue full"))
+            self.inbox.reject("sensors_queue_full", "sensor queue full")
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
         try:
             msg = decode(PoseMsg, sample.payload.to_bytes())
         except DecodeError as err:
-            self.inbox.reject("pose", err)
+            self.inbox.reject("pose_malformed", err)
             return
-        if nrid_from_key(str(sample.key_expr)) != msg.nrid:
-            self.inbox.reject("pose", DecodeError(f"pose of {msg.nrid} on {sample.key_expr}"))
-            return
+        key_nrid = nrid_from_key(str(sample.key_expr))
+        source = source_key(sample.source_info)
+        now = time.monotonic()
         with self.inbox.lock:
-            old = self.inbox.peers.get(msg.nrid)
-            if old is None or msg.t >= old.t or msg.seq < 3:
+            why = self.pose_guard.check(msg, key_nrid, source, now)
+            if why is None:
                 self.inbox.peers[msg.nrid] = msg
-                self.inbox.heard[msg.nrid] = time.monotonic()
+                self.inbox.heard[msg.nrid] = now
+                if msg.nrid != self.nrid and msg.nrid in self.inbox.alive:
+                    t = self.inbox.now_t
+                    self.inbox.now_t = msg.t if t is None else max(t, msg.t)
+        if why is not None:
+            self.inbox.reject(why, f"pose of nRID {msg.nrid} seq {msg.seq} on {sample.key_expr}")
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         nrid = nrid_from_key(str(sample.key_expr))
@@ -125,17 +195,53 @@ class RobotProcess:
         with self.inbox.lock:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self.inbox.alive.discard(nrid)
+                if nrid != self.nrid:
+                    self.pose_guard.forget(nrid)
             else:
                 self.inbox.alive.add(nrid)
 
     def _on_formation(self, sample: zenoh.Sample) -> None:
+        self._offer_formation_payload(sample.payload.to_bytes())
+
+    def _offer_formation_payload(self, payload: bytes) -> None:
+        """Decode and check a formation state; queue it for the brain if it passes."""
+        with self.inbox.lock:
+            if payload in self.inbox.own_formations or payload in self.inbox.seen_formations:
+                return  # our own put heard back, or a copy of a state accepted already
         try:
-            msg = decode(FormationMsg, sample.payload.to_bytes())
+            msg = decode(FormationMsg, payload)
         except DecodeError as err:
-            self.inbox.reject("formation", err)
+            self.inbox.reject("formation_malformed", err)
             return
         with self.inbox.lock:
-            self.inbox.formations.append(msg)
+            ib = self.inbox
+            peer_epoch = max(
+                (p.epoch for n, p in ib.peers.items() if n != self.nrid and n in ib.alive),
+                default=0,
+            )
+            why = self.formation_guard.check(
+                msg,
+                alive=ib.alive,
+                obeyed_epoch=ib.obeyed_epoch,
+                peer_epoch=peer_epoch,
+                now_t=ib.now_t,
+            )
+            if why is None:
+                ib.formations.append(msg)
+                ib.seen_formations.append(payload)
+        if why is not None:
+            self.inbox.reject(why, f"formation epoch {msg.epoch} leader {msg.leader} t {msg.t}")
+
+    def _report_rejected(self, events_pub, t: float, *, final: bool = False) -> None:
+        """Publish the counters (an EventMsg of kind "rejected") if they changed."""
+        with self.inbox.lock:
+            if not self.inbox.counter.changed:
+                return
+            counts = self.inbox.counter.snapshot()
+        text = json.dumps(counts, sort_keys=True, separators=(",", ":"))
+        if final:
+            log.warning("robot %d rejected messages: %s", self.nrid, text)
+        events_pub.put(encode(EventMsg(t, f"robot/{self.nrid}", "rejected", text)))
 
     def _await_peers(self, mission: Mission) -> None:
         """Wait (bounded) until the other robots' tokens are visible: the peer mesh forms by
@@ -153,15 +259,33 @@ class RobotProcess:
         if missing:
             log.warning("robot %d: no liveliness token yet from %s; going on", self.nrid, missing)
 
+    def _query_formation(self, session: zenoh.Session) -> list[FormationMsg]:
+        """Every formation state the swarm's queryables hold now (bounded wait)."""
+        out = []
+        for reply in session.get(self.keys.formation, timeout=FORMATION_QUERY_S):
+            if reply.ok is None:
+                continue
+            try:
+                out.append(decode(FormationMsg, reply.ok.payload.to_bytes()))
+            except DecodeError as err:
+                self.inbox.reject("formation", err)
+        return out
+
     # -- main ----------------------------------------------------------------------------
     def run(self) -> int:
         with open_session(self.opts) as session:
-            mission = fetch_mission(session, self.keys, self.mission_timeout_s)
+            mission = fetch_mission(session, self.keys, self.mission_timeout_s, self.inbox)
             start = mission.start_of(self.nrid)
             brain = RobotBrain(mission, self.nrid, Pose2D(start.x, start.y, start.theta))
             me = self.nrid
             drop = zenoh.CongestionControl.DROP
             pose_pub = session.declare_publisher(self.keys.pose(me), congestion_control=drop)
+            self.pose_guard = PoseGuard(mission)
+            # who we are on the wire: our poses carry it (see swarm.guard)
+            pose_pub_id = pose_pub.id
+            self.pose_guard.pin(me, f"{pose_pub_id.zid}/{pose_pub_id.eid}", time.monotonic())
+            self.sensors_guard = SensorsGuard(mission, me)
+            self.formation_guard = FormationGuard(mission, me)
             cmd_pub = session.declare_publisher(self.keys.cmd(me))
             formation_pub = session.declare_publisher(self.keys.formation)
             events_pub = session.declare_publisher(self.keys.events)
@@ -180,16 +304,16 @@ class RobotProcess:
                     query.reply(self.keys.formation, latest["formation"])
 
             entities.append(session.declare_queryable(self.keys.formation, on_formation_query))
-            # A late joiner learns the current formation state before it acts.
-            for reply in session.get(self.keys.formation, timeout=1.0):
-                if reply.ok is not None:
-                    try:
-                        brain.offer_formation(decode(FormationMsg, reply.ok.payload.to_bytes()))
-                    except DecodeError as err:
-                        self.inbox.reject("formation", err)
             token = session.liveliness().declare_token(self.keys.alive(me))
             self._await_peers(mission)
+            # A late joiner learns the current formation state before it acts (after the
+            # peers' tokens are known: a state whose leader holds no token is rejected).
+            for payload in query_all(session, self.keys.formation, 1.0):
+                self._offer_formation_payload(payload)
             log.info("robot %d up in mission %s", me, mission.name)
+            last_report_t = -REJECT_REPORT_S
+            t = 0.0
+            last_step_wall = time.monotonic()
             try:
                 while not self.stop.is_set():
                     try:
@@ -209,17 +333,38 @@ class RobotProcess:
                         ages = {n: now - seen for n, seen in self.inbox.heard.items()}
                     for f in incoming:
                         brain.offer_formation(f)
+                    gap = time.monotonic() - last_step_wall
+                    if gap > RESUME_GAP_S and brain.formation is not None:
+                        # A long silence (frozen, or cut off): the swarm may have moved on
+                        # without us. Ask for the formation state in force before acting on an
+                        # old one; the world answers too, being connected to everyone.
+                        for f in self._query_formation(session):
+                            brain.offer_formation(f)
                     out = brain.step(sensors, peers, alive, ages)
-                    pose_pub.put(encode(out.pose))
+                    last_step_wall = time.monotonic()
+                    t = sensors.t
+                    with self.inbox.lock:
+                        obeyed = brain.formation
+                        self.inbox.obeyed_epoch = obeyed.epoch if obeyed is not None else 0
+                        now_t = self.inbox.now_t
+                        self.inbox.now_t = t if now_t is None else max(now_t, t)
+                    source = zenoh.SourceInfo(pose_pub_id, out.pose.seq & 0xFFFFFFFF)  # u32
+                    pose_pub.put(encode(out.pose), source_info=source)
                     cmd_pub.put(encode(CmdMsg(me, out.pose.seq, sensors.tick, *out.wheels)))
                     if out.formation is not None:
                         payload = encode(out.formation)
                         latest["formation"] = payload
+                        with self.inbox.lock:
+                            self.inbox.own_formations.append(payload)
                         formation_pub.put(payload)
                     for kind, text in out.events:
                         log.info("%s: %s", kind, text)
                         events_pub.put(encode(EventMsg(sensors.t, f"robot/{me}", kind, text)))
+                    if t - last_report_t >= REJECT_REPORT_S:
+                        self._report_rejected(events_pub, t)
+                        last_report_t = t
             finally:
+                self._report_rejected(events_pub, t, final=True)
                 token.undeclare()
                 for ent in entities:
                     ent.undeclare()

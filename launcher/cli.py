@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -39,13 +41,29 @@ def _load(name: str, seed: int | None):
         raise UsageError(str(err)) from None
 
 
+def _out_dir(value: str | None) -> Path | None:
+    """--out: None, or a folder (made if missing); a file there is a usage error."""
+    if value is None:
+        return None
+    out = Path(value)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: not a directory: {value}")
+    return out
+
+
+def _positive(value: float, flag: str, what: str) -> float:
+    if not (value > 0 and math.isfinite(value)):  # NaN fails both
+        raise UsageError(f"{flag}: expected {what}, got {value}")
+    return value
+
+
 def cmd_world(args: argparse.Namespace) -> int:
     from sim_world.world import WorldConfig, run_world
 
     scenario = _load(args.scenario, args.seed)
-    if args.speed <= 0:
-        raise UsageError(f"--speed: expected a positive factor, got {args.speed}")
-    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    _positive(args.speed, "--speed", "a positive factor")
+    _positive(args.startup_timeout, "--startup-timeout", "a positive number of seconds")
+    out = _out_dir(args.out) or Path("runs") / scenario.name
     cfg = WorldConfig(
         scenario=scenario,
         out_dir=out,
@@ -66,6 +84,7 @@ def cmd_robot(args: argparse.Namespace) -> int:
 
     if not 1 <= args.nrid <= 65535:
         raise UsageError(f"--nrid: expected an integer in 1..65535, got {args.nrid}")
+    _positive(args.mission_timeout, "--mission-timeout", "a positive number of seconds")
     try:
         return run_robot(args.nrid, _opts(args), args.mission_timeout)
     except RobotError as err:
@@ -77,33 +96,21 @@ def cmd_up(args: argparse.Namespace) -> int:
     from launcher.up import UpConfig, run_up
 
     scenario = _load(args.scenario, args.seed)
-    if args.speed <= 0:
-        raise UsageError(f"--speed: expected a positive factor, got {args.speed}")
-    from launcher.secure import SecureProfileError, certificate_backend
-
-    if args.secure and certificate_backend() is None:
-        raise UsageError(
-            "--secure: needs the cryptography package (pip install "
-            "'swarm-formation[secure]') or the openssl command"
+    _positive(args.speed, "--speed", "a positive factor")
+    out = _out_dir(args.out)
+    return run_up(
+        UpConfig(
+            scenario=scenario,
+            scenario_arg=args.scenario,
+            out=out,
+            realtime=args.realtime,
+            speed=args.speed,
+            seed=args.seed,
+            quiet=args.quiet,
+            viewer=args.viewer,
+            extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
         )
-    try:
-        return run_up(
-            UpConfig(
-                scenario=scenario,
-                scenario_arg=args.scenario,
-                out=Path(args.out) if args.out else None,
-                realtime=args.realtime,
-                speed=args.speed,
-                seed=args.seed,
-                quiet=args.quiet,
-                viewer=args.viewer,
-                secure=args.secure,
-                extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
-            )
-        )
-    except SecureProfileError as err:  # e.g. the router could not listen
-        print(f"swarm up: {err}", file=sys.stderr)
-        return EXIT_FAILED
+    )
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -131,18 +138,15 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     return run_monitor(_opts(args), once=args.once, duration_s=args.duration)
 
 
-def cmd_router(args: argparse.Namespace) -> int:
-    from launcher.router import router_options, run_router
-    from swarm.transport import TransportConfigError
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's error format: one line ``<prog>: <message>``, exit 2."""
 
-    try:
-        return run_router(router_options(args))
-    except TransportConfigError as err:
-        raise UsageError(str(err)) from None
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: {' '.join(message.split())}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="swarm",
         description="Leader-follower formation control of differential-drive robots over Zenoh.",
     )
@@ -157,11 +161,6 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--seed", type=int, default=None, help="seed for random starts and noise")
     up.add_argument("--quiet", action="store_true", help="no progress bar")
     up.add_argument("--viewer", action="store_true", help="open the rerun viewer live")
-    up.add_argument(
-        "--secure",
-        action="store_true",
-        help="TLS with mutual authentication and zenoh access control, through a local router",
-    )
     up.add_argument(
         "--record-all-scans", action="store_true", help="record every robot's lidar hits"
     )
@@ -213,10 +212,6 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="web viewer on 127.0.0.1, not native")
     view.add_argument("--port", type=int, default=0, help="web viewer port (0: a free one)")
     view.set_defaults(func=cmd_view)
-
-    router = sub.add_parser("router", help="a Zenoh router joining networks (zenohd on real sites)")
-    _zenoh_args(router)
-    router.set_defaults(func=cmd_router)
 
     scen = sub.add_parser("scenarios", help="list the built-in scenarios")
     scen.set_defaults(func=cmd_scenarios)

@@ -34,7 +34,7 @@ field                     meaning (default)
 ``goal_tolerance``        [m] (0.3)
 ``obstacles``             ``rect {center, size, angle (0.0)}``, ``polygon {points}``,
                           ``circle {center, radius}``, ``wall {from, to, thickness}`` ([])
-``faults``                ``[{at, robot, action: kill | stop | resume}, ...]`` ([])
+``faults``                ``[{at, robot, action: kill | stop | resume | restart}, ...]`` ([])
 ========================  ======================================================================
 
 Robot bodies are circles of radius width/2. Validation is complete before anything starts;
@@ -69,7 +69,7 @@ from swarm.kinematics import wrap_angle
 from swarm.params import LidarSpec, Mission, RobotParams, RobotStart
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-FAULT_ACTIONS = ("kill", "stop", "resume")
+FAULT_ACTIONS = ("kill", "stop", "resume", "restart")
 OBSTACLE_TYPES = ("rect", "polygon", "circle", "wall")
 MAX_BEAMS = 10000
 MAX_RANDOM_ROBOTS = 1000
@@ -135,7 +135,7 @@ class Fault:
 
     at_s: float
     robot: int
-    action: str  # kill | stop | resume
+    action: str  # kill | stop | resume | restart (a new process with the same nRID)
 
 
 @dataclass(frozen=True)
@@ -217,6 +217,12 @@ def _parse_yaml(text: str, file: str) -> Any:
         raise ScenarioError(file, where, f"invalid YAML: {problem}") from None
     except yaml.YAMLError as e:
         raise ScenarioError(file, "", f"invalid YAML: {e}") from None
+    except RecursionError:
+        raise ScenarioError(file, "", "invalid YAML: nested too deeply") from None
+    except Exception as e:  # PyYAML's constructors on bad explicit tags (!!int 0x, !!bool maybe)
+        raise ScenarioError(
+            file, "", f"invalid YAML: cannot read a value ({type(e).__name__}: {e})"
+        ) from None
 
 
 # -- value checks ------------------------------------------------------------------------------

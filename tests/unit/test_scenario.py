@@ -381,8 +381,8 @@ BAD_CASES: list[tuple[str, Any, str]] = [
     ),
     (
         "unknown fault action",
-        change(_set("faults[0].action", "restart")),
-        "faults[0].action: unknown action 'restart'; expected one of kill, stop, resume",
+        change(_set("faults[0].action", "reboot")),
+        "faults[0].action: unknown action 'reboot'; expected one of kill, stop, resume, restart",
     ),
     (
         "random robots cannot fit",
