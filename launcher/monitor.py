@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -14,11 +15,12 @@ from rich.table import Table
 from rich.text import Text
 
 from swarm.keys import Keys, nrid_from_key
-from swarm.messages import DecodeError, FormationMsg, PoseMsg, decode
+from swarm.messages import DecodeError, FormationMsg, MissionMsg, PoseMsg, decode
 from swarm.transport import ZenohOptions, open_session
 
 SILENT_S = 1.0  # [s] wall clock without a pose: the robot is shown red
 REFRESH_HZ = 4.0
+MISSION_TIMEOUT_S = 1.0  # [s] wall clock for the world's mission queryable to answer
 
 
 @dataclass
@@ -26,6 +28,7 @@ class MonitorState:
     poses: dict[int, tuple[PoseMsg, float]] = field(default_factory=dict)
     alive: set[int] = field(default_factory=set)
     formation: FormationMsg | None = None
+    expected: set[int] = field(default_factory=set)  # the mission's robots (world's queryable)
     rejected: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -37,6 +40,7 @@ def render(state: MonitorState, now: float) -> Group:
         alive = set(state.alive)
         f = state.formation
         rejected = state.rejected
+        expected = set(state.expected)
     table = Table(title="swarm robots")
     for col in (
         "nRID",
@@ -48,15 +52,21 @@ def render(state: MonitorState, now: float) -> Group:
         "v [m/s]",
         "error [m]",
         "seen [s]",
+        "state",
     ):
-        table.add_column(col, justify="right")
-    for nrid in sorted(set(poses) | alive):
+        table.add_column(Text(col), justify="right")  # Text: "[m]" is not markup
+    if f is not None:  # with the mission's robots, robots never heard of are listed too
+        expected |= set(f.nominal.nrids) | set(f.matrix.nrids)
+    for nrid in sorted(set(poses) | alive | expected):
         if nrid not in poses:
-            table.add_row(str(nrid), "-", "-", "-", "-", "-", "-", "-", "never", style="yellow")
+            state = "waiting" if nrid in alive else "lost"
+            style = "yellow" if nrid in alive else "red"
+            table.add_row(str(nrid), "-", "-", "-", "-", "-", "-", "-", "never", state, style=style)
             continue
         p, seen = poses[nrid]
         age = now - seen
         silent = age > SILENT_S or nrid not in alive
+        state = "lost" if nrid not in alive else ("silent" if silent else "ok")
         table.add_row(
             str(nrid),
             p.role,
@@ -67,6 +77,7 @@ def render(state: MonitorState, now: float) -> Group:
             f"{p.v:.2f}",
             f"{p.error:.3f}",
             f"{age:.1f}",
+            state,
             style="red" if silent else None,
         )
     if f is None:
@@ -79,6 +90,21 @@ def render(state: MonitorState, now: float) -> Group:
         )
     foot = Text(f"rejected messages: {rejected}", style="dim")
     return Group(head, table, foot)
+
+
+def _ask_mission(session: zenoh.Session, keys: Keys, state: MonitorState) -> None:
+    """Learn the mission's nRIDs from the world's queryable, if a world answers within 1 s."""
+    for reply in session.get(keys.mission, timeout=MISSION_TIMEOUT_S):
+        if reply.ok is None:
+            continue
+        try:
+            mission = decode(MissionMsg, reply.ok.payload.to_bytes()).mission
+        except DecodeError:
+            with state.lock:
+                state.rejected += 1
+            continue
+        with state.lock:
+            state.expected |= set(mission.nrids)
 
 
 def run_monitor(opts: ZenohOptions, *, once: bool = False, duration_s: float | None = None) -> int:
@@ -117,7 +143,8 @@ def run_monitor(opts: ZenohOptions, *, once: bool = False, duration_s: float | N
             if cur is None or (msg.epoch, -msg.leader, msg.t) >= (cur.epoch, -cur.leader, cur.t):
                 state.formation = msg
 
-    console = Console()
+    # --once is often piped (no terminal): a wide console keeps every column readable
+    console = Console(width=160) if once and not sys.stdout.isatty() else Console()
     with open_session(opts) as session:
         subs = [
             session.declare_subscriber(keys.all_poses, on_pose),
@@ -125,6 +152,7 @@ def run_monitor(opts: ZenohOptions, *, once: bool = False, duration_s: float | N
             session.liveliness().declare_subscriber(keys.all_alive, on_alive, history=True),
         ]
         try:
+            _ask_mission(session, keys, state)
             if once:
                 time.sleep(1.0)  # collect one second of traffic before printing
                 console.print(render(state, time.monotonic()))

@@ -25,13 +25,13 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from launcher.view import start_live_viewer
+from launcher.view import ViewError, start_live_viewer
 from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
 from sim_world.scenario import Scenario
 from swarm.keys import Keys
 from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode, encode
-from swarm.transport import free_tcp_port, local_options, open_session
+from swarm.transport import ZenohOptions, free_tcp_port, local_options, open_session
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "resume": signal.SIGCONT}
 TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
@@ -48,6 +48,7 @@ class UpConfig:
     quiet: bool = False
     extra_world_args: tuple[str, ...] = ()
     viewer: bool = False  # open the rerun viewer live
+    secure: bool = False  # TLS + mTLS + ACL through a local zenoh router (deploy/secure/)
 
 
 @dataclass
@@ -103,8 +104,18 @@ def run_up(cfg: UpConfig) -> int:
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
+    secure_run = None
+    if cfg.secure:  # certificates and one zenoh config per process, in the run folder
+        from launcher.secure import prepare
+
+        nrids = [s.nrid for s in sc.mission.starts]
+        secure_run = prepare(out, nrids, swarm_id=sc.mission.swarm_id, port=port)
+        endpoint = secure_run.endpoint  # tls/127.0.0.1:<port>, the router's
+        world_zenoh = ["--zenoh-config", str(secure_run.configs["world"])]
+    else:
+        world_zenoh = ["--listen", endpoint]
     world_cmd = _swarm_cmd(
-        "world", "--scenario", str(sc.path), "--out", str(out), "--listen", endpoint, *common
+        "world", "--scenario", str(sc.path), "--out", str(out), *world_zenoh, *common
     )
     if cfg.seed is not None:
         world_cmd += ["--seed", str(cfg.seed)]
@@ -115,10 +126,14 @@ def run_up(cfg: UpConfig) -> int:
     if not rerun_available():
         console.print("rerun-sdk is not installed: recording is off (pip install .[viz])")
     elif cfg.viewer:
-        viewer, viewer_url, web_url = start_live_viewer(out / "viewer.log")
-        world_cmd += ["--viewer-url", viewer_url]
-        if web_url:
-            console.print(f"rerun web viewer: {web_url}")
+        try:
+            viewer, viewer_url, web_url = start_live_viewer(out / "viewer.log")
+        except ViewError as err:
+            console.print(f"[red]no live viewer: {err}[/red] (the run is still recorded)")
+        else:
+            world_cmd += ["--viewer-url", viewer_url]
+            if web_url:
+                console.print(f"rerun web viewer: {web_url}")
     procs: dict[str, subprocess.Popen] = {}
     robots: dict[int, subprocess.Popen] = {}
     interrupted = False
@@ -133,20 +148,49 @@ def run_up(cfg: UpConfig) -> int:
     old_int = signal.signal(signal.SIGINT, on_sigint)
     old_term = signal.signal(signal.SIGTERM, on_sigint)
     (out / "launcher.json").write_text(
-        json.dumps({"world": world_cmd, "endpoint": endpoint}, indent=2) + "\n"
+        json.dumps(
+            {"world": world_cmd, "endpoint": endpoint, "secure": secure_run is not None}, indent=2
+        )
+        + "\n"
     )
     try:
+        if secure_run is not None:  # the router first: every other process is its client
+            from launcher.secure import start_router
+
+            procs["router"] = start_router(secure_run, out / "router.log")
         procs["world"] = spawn(world_cmd, out / "world.log")
-        for s in sc.mission.starts:
-            robots[s.nrid] = spawn(
-                _swarm_cmd("robot", "--nrid", str(s.nrid), "--connect", endpoint, *common),
-                out / f"robot{s.nrid}.log",
+
+        def write_pids() -> None:
+            # Whoever supervises this launcher (a test, a CI job) can end the children by PID.
+            pids = {"launcher": os.getpid(), **{name: p.pid for name, p in procs.items()}}
+            pids.update({f"robot{n}": p.pid for n, p in robots.items()})
+            (out / "pids.json").write_text(json.dumps(pids, indent=2) + "\n")
+
+        def start_robot(nrid: int) -> None:
+            if secure_run is not None:
+                robot_zenoh = ["--zenoh-config", str(secure_run.robot(nrid))]
+            else:
+                robot_zenoh = ["--connect", endpoint]
+            old = robots.get(nrid)
+            if old is not None:
+                end_process(old, grace_s=1.0)  # a restart replaces the old process
+            log = out / f"robot{nrid}.log"
+            if old is not None:
+                log = out / f"robot{nrid}.restart{sum(1 for _ in out.glob(f'robot{nrid}.*'))}.log"
+            robots[nrid] = spawn(
+                _swarm_cmd("robot", "--nrid", str(nrid), *robot_zenoh, *common), log
             )
-        # Whoever supervises this launcher (a test, a CI job) can end the children by PID.
-        pids = {"launcher": os.getpid(), "world": procs["world"].pid}
-        pids.update({f"robot{n}": p.pid for n, p in robots.items()})
-        (out / "pids.json").write_text(json.dumps(pids, indent=2) + "\n")
-        opts = local_options(port, listen=False, swarm_id=sc.mission.swarm_id)
+            write_pids()
+
+        for s in sc.mission.starts:
+            start_robot(s.nrid)
+        if secure_run is not None:
+            launcher_conf = str(secure_run.configs["launcher"])
+            opts = ZenohOptions(
+                mode="client", config_file=launcher_conf, swarm_id=sc.mission.swarm_id
+            )
+        else:
+            opts = local_options(port, listen=False, swarm_id=sc.mission.swarm_id)
         with open_session(opts) as session:
 
             def on_truth(sample) -> None:
@@ -186,6 +230,7 @@ def run_up(cfg: UpConfig) -> int:
                     live,
                     events_pub,
                     lambda: interrupted,
+                    start_robot,
                 )
             finally:
                 for s in subs:
@@ -200,6 +245,8 @@ def run_up(cfg: UpConfig) -> int:
                 end_process(world)
         for proc in robots.values():
             end_process(proc)
+        if "router" in procs:  # last: the others are its clients
+            end_process(procs["router"])
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     code = world.returncode if world is not None else 1
@@ -217,18 +264,23 @@ def run_up(cfg: UpConfig) -> int:
 
 
 def _serve_until_interrupted(console, viewer, url: str, interrupted: bool) -> None:
-    """Keep the web viewer (it lives in a child process) up until Ctrl-C."""
+    """Keep the web viewer (it lives in a child process) up until Ctrl-C or SIGTERM."""
+    done = threading.Event()
+    old = {
+        sig: signal.signal(sig, lambda *_: done.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         if not interrupted:
             console.print(f"the run is over; the viewer stays at {url} until Ctrl-C")
-            viewer.wait()
-    except KeyboardInterrupt:
-        pass
+            while not done.wait(0.2) and viewer.poll() is None:
+                pass
     finally:
         stop_viewer(viewer)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
-def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted) -> None:
+def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted, restart) -> None:
     sc = cfg.scenario
     goal = sc.mission.goal
     pending = list(faults)
@@ -250,7 +302,9 @@ def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted) -
             while pending and t >= pending[0].at_s:
                 fault = pending.pop(0)
                 proc = robots.get(fault.robot)
-                if proc is not None and proc.poll() is None:
+                if fault.action == "restart":
+                    restart(fault.robot)
+                elif proc is not None and proc.poll() is None:
                     with contextlib.suppress(ProcessLookupError):
                         os.killpg(proc.pid, SIGNALS[fault.action])
                 text = f"{fault.action} robot {fault.robot}"

@@ -21,7 +21,7 @@ from swarm.kinematics import Pose2D, robot_to_world
 from swarm.messages import EventMsg, FormationMsg
 
 SLOT_TOLERANCE_M = 0.2  # [m] DESIGN.md §8: every live follower ends within this of its slot
-_FAULT_TEXT = re.compile(r"^(kill|stop|resume) robot (\d+)")
+_FAULT_TEXT = re.compile(r"^(kill|stop|resume|restart) robot (\d+)")
 
 
 def slot_targets(
@@ -58,10 +58,12 @@ class RunRecorder:
         self._last_leader: tuple | None = None
         self._blocked_reason: str | None = None
         self.ticks = 0
+        self.last_formation: FormationMsg | None = None
 
     def tick(self, sim: WorldSim, formation: FormationMsg | None, live: set[int]) -> None:
         self.ticks = sim.tick
         err = np.full(len(self.index), np.nan)
+        self.last_formation = formation
         if formation is not None:
             mode = (formation.sigma, formation.shape, round(formation.scale, 3), formation.epoch)
             if mode != self._last_mode:
@@ -137,6 +139,7 @@ class RunRecorder:
         dead: set[int],
         formation: FormationMsg | None = None,
         stats: dict[str, Any] | None = None,
+        publishers: dict[tuple[int, int], list] | None = None,
     ) -> dict[str, Any]:
         """Write report.json, events.jsonl and trajectory.npz; return the report."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -166,6 +169,7 @@ class RunRecorder:
             "modes": self.modes,
             "leaders": self.leaders,
             "faults": faults,
+            "final_formation": _formation_summary(self.last_formation),
             "formation_error": {
                 "final_max": max(self.err_final.values(), default=0.0),
                 "per_robot": {
@@ -182,6 +186,10 @@ class RunRecorder:
             },
             "rejected_messages": dict(rejected),
             "timing": _timing(stats or {}),
+            "formation_publishers": [
+                {"leader": lead, "epoch": ep, "first_t": round(a, 3), "last_t": round(b, 3), "n": n}
+                for (lead, ep), (a, b, n) in sorted((publishers or {}).items())
+            ],
         }
         (self.out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         with (self.out_dir / "events.jsonl").open("w") as fh:
@@ -224,3 +232,18 @@ def _timing(stats: dict[str, Any]) -> dict[str, Any]:
             "n": len(rt),
         }
     return out
+
+
+def _formation_summary(f: FormationMsg | None) -> dict[str, Any] | None:
+    """The formation state in force at the end: who leads, with which robots, in what shape."""
+    if f is None:
+        return None
+    return {
+        "leader": f.leader,
+        "epoch": f.epoch,
+        "sigma": f.sigma,
+        "shape": f.shape,
+        "scale": round(f.scale, 4),
+        "nrids": sorted(f.matrix.nrids),
+        "columns": f.matrix.columns(),
+    }

@@ -14,7 +14,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from sim_world.plots import write_plots
 from sim_world.recording import RunRecording, open_recording
 from sim_world.report import RunRecorder
 from sim_world.scenario import Scenario
+from swarm.guard import FormationGuard
 from swarm.keys import Keys, nrid_from_key
 from swarm.messages import (
     ClockMsg,
@@ -38,6 +39,7 @@ from swarm.messages import (
     decode,
     encode,
 )
+from swarm.params import RobotStart
 from swarm.transport import ZenohOptions, open_session
 
 log = logging.getLogger("swarm.world")
@@ -73,6 +75,7 @@ class _Inbox:
     formation: FormationMsg | None = None
     events: list[EventMsg] = field(default_factory=list)
     rejected: dict[str, int] = field(default_factory=dict)
+    publishers: dict[tuple[int, int], list] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def reject(self, what: str, err: Exception) -> None:
@@ -117,6 +120,7 @@ class WorldProcess:
         self.recorder = RunRecorder(sc, cfg.out_dir)
         self.index = {n: i for i, n in enumerate(sc.mission.nrids)}
         self.dead: set[int] = set()
+        self.formation_guard = FormationGuard(sc.mission, 0)  # the world is no robot: nRID 0
         self.stats: dict = {"round_trip_s": [], "late_cmds": 0, "missed_ticks": 0}
         self.recording: RunRecording | None = None
 
@@ -150,6 +154,21 @@ class WorldProcess:
             self.inbox.reject("formation", err)
             return
         with self.inbox.lock:
+            cur = self.inbox.formation
+            why = self.formation_guard.check(
+                msg,
+                alive=self.inbox.alive,
+                obeyed_epoch=cur.epoch if cur is not None else 0,
+                peer_epoch=0,
+                now_t=self.sim.t,
+            )
+        if why is not None:  # a forged state must not score the run (nor fill `publishers`)
+            self.inbox.reject("formation", DecodeError(f"FormationMsg: {why}"))
+            return
+        with self.inbox.lock:
+            # Who published which epoch, and when: a split brain shows up here.
+            seen = self.inbox.publishers.setdefault((msg.leader, msg.epoch), [msg.t, msg.t, 0])
+            seen[0], seen[1], seen[2] = min(seen[0], msg.t), max(seen[1], msg.t), seen[2] + 1
             if _obeys(msg, self.inbox.formation):
                 self.inbox.formation = msg
 
@@ -162,14 +181,31 @@ class WorldProcess:
         with self.inbox.lock:
             self.inbox.events.append(msg)
 
+    def _on_formation_query(self, query: zenoh.Query) -> None:
+        """The formation state the world obeys: the world is connected to every robot, so a
+        robot back from a freeze or a cut learns the current epoch even before its links to
+        the other robots are up again."""
+        with self.inbox.lock:
+            f = self.inbox.formation
+        if f is not None:
+            query.reply(self.keys.formation, encode(f))
+
     def _on_mission_query(self, query: zenoh.Query) -> None:
-        query.reply(self.keys.mission, self._mission_payload)
+        """The mission, with every robot's start set to where it is now: a robot that comes
+        back (restarted, or after the world resumed) starts its odometry from its true pose,
+        as a real robot would from a localisation fix."""
+        poses = self.sim.poses.copy()
+        starts = tuple(
+            RobotStart(n, float(poses[i, 0]), float(poses[i, 1]), float(poses[i, 2]))
+            for n, i in self.index.items()
+        )
+        mission = replace(self.cfg.scenario.mission, starts=starts)
+        query.reply(self.keys.mission, encode(MissionMsg(mission)))
 
     # -- main loop ---------------------------------------------------------------------------
     def run(self) -> int:
         """Run to the end; returns the exit code (0 success, 1 failure)."""
         sc = self.cfg.scenario
-        self._mission_payload = encode(MissionMsg(sc.mission))
         wall0 = time.monotonic()
         outcome = "interrupted"
         if self.cfg.record:
@@ -189,6 +225,7 @@ class WorldProcess:
                     session.declare_subscriber(self.keys.formation, self._on_formation),
                     session.declare_subscriber(self.keys.events, self._on_event),
                     session.declare_queryable(self.keys.mission, self._on_mission_query),
+                    session.declare_queryable(self.keys.formation, self._on_formation_query),
                 ]
                 self._publish = _Publishers(session, self.keys, sc.mission.nrids)
                 try:
@@ -211,6 +248,7 @@ class WorldProcess:
                 rejected=self.inbox.rejected,
                 dead=self.dead,
                 stats=self.stats,
+                publishers=self.inbox.publishers,
             )
             if self.recording is not None:
                 self.recording.close(outcome, self.inbox.events)
