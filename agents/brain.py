@@ -52,6 +52,8 @@ CRUISE_FRACTION = 0.5  # leader cruise speed as a fraction of v_max: followers n
 LAG_SLOW_M = 0.3  # [m] followers' error above which the leader slows down
 LAG_STOP_M = 1.5  # [m] ... and at which it waits for them
 WAYPOINT_REACHED_M = 1.0  # [m] a route waypoint (not the goal) counts as passed this close
+PATIENCE_S = 15.0  # [s] the leader waits for lagging followers at most this long ...
+CREEP_FRACTION = 0.3  # ... then creeps on at this fraction of its cruise speed
 HEARTBEAT_S = 1.0  # [s] the leader republishes the formation state at least this often
 REASSIGN_S = 2.0  # [s] how often the leader reconsiders the slot assignment
 REASSIGN_GAIN = 0.7  # a new assignment must cut the squared travel below this fraction
@@ -84,6 +86,7 @@ class RobotBrain:
     _published: FormationMsg | None = None
     _last_reassign_t: float = -math.inf
     _nominal: FormationMatrix | None = None
+    _waiting_since: float | None = None
     _nominal_key: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
@@ -388,6 +391,14 @@ class RobotBrain:
                 aim = shifted
         lag = max((q.error for n, q in fresh.items() if n in applied.matrix.nrids), default=0.0)
         factor = float(np.clip(1.0 - (lag - LAG_SLOW_M) / (LAG_STOP_M - LAG_SLOW_M), 0.0, 1.0))
+        # Waiting has a limit: followers that cannot reach slots which only move when the
+        # leader does (a dead body or a neighbour in the way) would otherwise wait forever.
+        if factor > 0.0:
+            self._waiting_since = None
+        elif self._waiting_since is None:
+            self._waiting_since = self.t
+        elif self.t - self._waiting_since > PATIENCE_S:
+            factor = CREEP_FRACTION
         cruise = CRUISE_FRACTION * m.robot.v_max * factor
         cmd = goto_command(self.pose, aim, cruise, self.limits)
         goal = world_to_robot(self.pose, list(aim))
