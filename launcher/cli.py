@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import logging
 import math
 import sys
@@ -58,9 +60,28 @@ def _positive(value: float, flag: str, what: str) -> float:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    from sim_world.world import WorldConfig, run_world
+    from sim_world.world import CHECKPOINT, ResumeError, WorldConfig, run_world
 
-    scenario = _load(args.scenario, args.seed)
+    seed = args.seed
+    if args.resume is not None:
+        # The run folder says which scenario and seed; the world goes on where it stopped.
+        checkpoint = Path(args.resume) / CHECKPOINT
+        try:
+            saved = json.loads(checkpoint.read_text())
+            scenario_path, saved_seed = saved["scenario"], saved["seed"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise UsageError(f"--resume: no readable checkpoint at {checkpoint}") from None
+        if args.scenario is not None and args.scenario != scenario_path:
+            raise UsageError("--resume: the scenario comes from the checkpoint; drop --scenario")
+        args.scenario, seed, args.out = scenario_path, saved_seed, args.resume
+    elif args.scenario is None:
+        raise UsageError("--scenario: required (or --resume RUN_DIR)")
+    scenario = _load(args.scenario, seed)
+    if args.swarm_id is not None:  # the flag names the swarm this world serves
+        mission = dataclasses.replace(scenario.mission, swarm_id=args.swarm_id)
+        scenario = dataclasses.replace(scenario, mission=mission)
+    else:
+        args.swarm_id = scenario.mission.swarm_id
     _positive(args.speed, "--speed", "a positive factor")
     _positive(args.startup_timeout, "--startup-timeout", "a positive number of seconds")
     out = _out_dir(args.out) or Path("runs") / scenario.name
@@ -75,8 +96,12 @@ def cmd_world(args: argparse.Namespace) -> int:
         record=not args.no_record,
         record_all_scans=args.record_all_scans,
         viewer_url=args.viewer_url,
+        resume=args.resume is not None,
     )
-    return run_world(cfg)
+    try:
+        return run_world(cfg)
+    except ResumeError as err:
+        raise UsageError(f"--resume: {err}") from None
 
 
 def cmd_robot(args: argparse.Namespace) -> int:
@@ -167,7 +192,12 @@ def build_parser() -> argparse.ArgumentParser:
     up.set_defaults(func=cmd_up)
 
     world = sub.add_parser("world", help="the world process alone")
-    world.add_argument("--scenario", required=True, help="built-in name or YAML path")
+    world.add_argument("--scenario", help="built-in name or YAML path (required unless --resume)")
+    world.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="continue a run from RUN_DIR/checkpoint.json (after the world was killed)",
+    )
     world.add_argument("--out", help="run folder (default runs/<scenario>)")
     world.add_argument("--realtime", action="store_true")
     world.add_argument("--speed", type=float, default=1.0)

@@ -60,6 +60,56 @@ class RunRecorder:
         self.ticks = 0
         self.last_formation: FormationMsg | None = None
 
+    # -- checkpoint (`swarm world --resume`) -----------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """What the report needs so far, as JSON (the per-tick arrays go to `save_arrays`)."""
+        return {
+            "modes": self.modes,
+            "leaders": self.leaders,
+            "err_max": {str(k): v for k, v in self.err_max.items()},
+            "err_final": {str(k): v for k, v in self.err_final.items()},
+            "last_mode": list(self._last_mode) if self._last_mode else None,
+            "last_leader": list(self._last_leader) if self._last_leader else None,
+            "blocked_reason": self._blocked_reason,
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.modes = list(state["modes"])
+        self.leaders = list(state["leaders"])
+        self.err_max = {int(k): float(v) for k, v in state["err_max"].items()}
+        self.err_final = {int(k): float(v) for k, v in state["err_final"].items()}
+        self._last_mode = tuple(state["last_mode"]) if state["last_mode"] else None
+        self._last_leader = tuple(state["last_leader"]) if state["last_leader"] else None
+        self._blocked_reason = state["blocked_reason"]
+
+    def save_arrays(self, path: Path) -> None:
+        """The per-tick history so far (atomic: written aside, then renamed)."""
+        if not self.times:
+            return
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(
+            tmp,
+            t=np.asarray(self.times),
+            poses=np.asarray(self.poses),
+            alive=np.asarray(self.alive_hist),
+            error=np.asarray(self.errors),
+            sigma=np.asarray(self.sigmas),
+            rho=np.asarray(self.rhos, dtype=float),
+        )
+        tmp.replace(path)
+
+    def load_arrays(self, path: Path, up_to_t: float) -> None:
+        if not path.exists():
+            return
+        with np.load(path) as z:
+            keep = z["t"] <= up_to_t + 1e-9
+            self.times = list(z["t"][keep])
+            self.poses = list(z["poses"][keep])
+            self.alive_hist = list(z["alive"][keep])
+            self.errors = list(z["error"][keep])
+            self.sigmas = [int(v) for v in z["sigma"][keep]]
+            self.rhos = [float(v) for v in z["rho"][keep]]
+
     def tick(self, sim: WorldSim, formation: FormationMsg | None, live: set[int]) -> None:
         self.ticks = sim.tick
         err = np.full(len(self.index), np.nan)
@@ -140,6 +190,7 @@ class RunRecorder:
         formation: FormationMsg | None = None,
         stats: dict[str, Any] | None = None,
         publishers: dict[tuple[int, int], list] | None = None,
+        resumed: list[dict[str, Any]] | None = None,
     ) -> dict[str, Any]:
         """Write report.json, events.jsonl and trajectory.npz; return the report."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -170,6 +221,7 @@ class RunRecorder:
             "leaders": self.leaders,
             "faults": faults,
             "final_formation": _formation_summary(self.last_formation),
+            "resumed": list(resumed or []),
             "formation_error": {
                 "final_max": max(self.err_final.values(), default=0.0),
                 "per_robot": {

@@ -7,6 +7,7 @@ on Ctrl-C, SIGTERM or a failure.
 
 from __future__ import annotations
 
+import base64
 import json
 import logging
 import queue
@@ -44,6 +45,10 @@ from swarm.transport import ZenohOptions, open_session
 
 log = logging.getLogger("swarm.world")
 
+CHECKPOINT = "checkpoint.json"
+CHECKPOINT_ARRAYS = "checkpoint-trajectory.npz"
+ARRAYS_EVERY = 50  # [ticks] between saves of the per-tick history
+MAX_CHECKPOINT_EVENTS = 2000
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
 
@@ -59,7 +64,7 @@ class WorldConfig:
     cmd_timeout_s: float = 0.5  # [s] wall clock, lockstep: a late robot gets zero wheel speed
     stale_cmd_s: float = 0.5  # [s] wall clock, realtime watchdog
     startup_timeout_s: float = 30.0  # [s] wall clock to wait for the scenario's robots
-    resume: bool = False
+    resume: bool = False  # continue from out_dir/checkpoint.json (`swarm world --resume`)
     record: bool = True  # write run.rrd (needs the viz extra) and the plots
     record_all_scans: bool = False  # every robot's lidar hits in the recording, not the leader's
     viewer_url: str | None = None  # also stream the recording to this rerun gRPC proxy
@@ -123,6 +128,13 @@ class WorldProcess:
         self.formation_guard = FormationGuard(sc.mission, 0)  # the world is no robot: nRID 0
         self.stats: dict = {"round_trip_s": [], "late_cmds": 0, "missed_ticks": 0}
         self.recording: RunRecording | None = None
+        self.encoder = np.zeros((len(self.index), 2), dtype=np.int64)  # ticks of the last step
+        self.last_cmd_seq: dict[int, int] = {}
+        self.resumed: list[dict] = []
+        self._seq_at_resume: dict[int, int] | None = None
+        self._answered: set[int] = set()
+        if cfg.resume:
+            self._restore(cfg.out_dir / CHECKPOINT)
 
     # -- Zenoh callbacks ---------------------------------------------------------------------
     def _on_cmd(self, sample: zenoh.Sample) -> None:
@@ -202,12 +214,68 @@ class WorldProcess:
         mission = replace(self.cfg.scenario.mission, starts=starts)
         query.reply(self.keys.mission, encode(MissionMsg(mission)))
 
+    # -- checkpoint --------------------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        """The state after this step, written aside then renamed (never half a checkpoint).
+
+        Written every tick: a resumed world must continue from where the robots' odometry is,
+        or their dead reckoning would be ahead of the world by what happened since."""
+        with self.inbox.lock:
+            formation = self.inbox.formation
+            events = [vars(e) for e in self.inbox.events[-MAX_CHECKPOINT_EVENTS:]]
+        state = {
+            "schema": 1,
+            "scenario": str(self.cfg.scenario.path),
+            "seed": self.cfg.seed,
+            "sim": self.sim.state_dict(),
+            "encoder": self.encoder.tolist(),
+            "dead": sorted(self.dead),
+            "formation": (
+                None if formation is None else base64.b64encode(encode(formation)).decode()
+            ),
+            "recorder": self.recorder.state_dict(),
+            "events": events,
+            "last_cmd_seq": {str(k): v for k, v in self.last_cmd_seq.items()},
+            "resumed": self.resumed,
+        }
+        path = self.cfg.out_dir / CHECKPOINT
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(state))
+        tmp.replace(path)
+        if self.sim.tick % ARRAYS_EVERY == 0:
+            self.recorder.save_arrays(self.cfg.out_dir / CHECKPOINT_ARRAYS)
+
+    def _restore(self, path: Path) -> None:
+        sc = self.cfg.scenario
+        try:
+            state = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise ResumeError(f"{path}: cannot read the checkpoint ({err})") from None
+        if state.get("schema") != 1:
+            raise ResumeError(f"{path}: unknown checkpoint schema {state.get('schema')!r}")
+        self.sim = WorldSim.from_state_dict(state["sim"], sc.mission.robot, sc.polygons, sc.circles)
+        self.encoder = np.asarray(state["encoder"], dtype=np.int64).reshape(-1, 2)
+        self.dead = set(state["dead"])
+        if state["formation"] is not None:
+            f = decode(FormationMsg, base64.b64decode(state["formation"]))
+            self.inbox.formation = f
+        self.recorder.load_state(state["recorder"])
+        self.recorder.load_arrays(self.cfg.out_dir / CHECKPOINT_ARRAYS, self.sim.t)
+        self.inbox.events = [EventMsg(**e) for e in state["events"]]
+        self.last_cmd_seq = {int(k): v for k, v in state["last_cmd_seq"].items()}
+        self._seq_at_resume = dict(self.last_cmd_seq)
+        self.resumed = list(state.get("resumed", []))
+        self.resumed.append({"t": round(self.sim.t, 3), "tick": self.sim.tick})
+
     # -- main loop ---------------------------------------------------------------------------
     def run(self) -> int:
         """Run to the end; returns the exit code (0 success, 1 failure)."""
         sc = self.cfg.scenario
         wall0 = time.monotonic()
         outcome = "interrupted"
+        rrd = self.cfg.out_dir / "run.rrd"
+        if self.resumed and rrd.exists():  # keep the recording of the part before the crash
+            rrd.replace(self.cfg.out_dir / f"run.until-tick-{self.resumed[-1]['tick']}.rrd")
         if self.cfg.record:
             self.recording = open_recording(
                 sc,
@@ -249,6 +317,7 @@ class WorldProcess:
                 dead=self.dead,
                 stats=self.stats,
                 publishers=self.inbox.publishers,
+                resumed=self.resumed,
             )
             if self.recording is not None:
                 self.recording.close(outcome, self.inbox.events)
@@ -257,7 +326,7 @@ class WorldProcess:
         return 0 if report["success"] else 1
 
     def _wait_for_robots(self) -> str:
-        need = set(self.cfg.scenario.mission.nrids)
+        need = set(self.cfg.scenario.mission.nrids) - self.dead
         deadline = time.monotonic() + self.cfg.startup_timeout_s
         while not self.stop_requested.is_set():
             with self.inbox.lock:
@@ -295,8 +364,10 @@ class WorldProcess:
         sc = self.cfg.scenario
         dt = sc.mission.dt_s
         mode = "realtime" if self.cfg.realtime else "lockstep"
-        encoder = np.zeros((len(self.index), 2), dtype=np.int64)
         scans = self.sim.scan()
+        if self.resumed:
+            text = f"resumed from the checkpoint at tick {self.sim.tick} (t = {self.sim.t:.1f} s)"
+            self._publish.event(self.sim.t, "world", "resumed", text)
         last_cmd_wall = dict.fromkeys(self.index, time.monotonic())
         held_since: float | None = None
         blocked_since: float | None = None
@@ -313,8 +384,8 @@ class WorldProcess:
                         nrid,
                         tick,
                         t,
-                        int(encoder[i, 0]),
-                        int(encoder[i, 1]),
+                        int(self.encoder[i, 0]),
+                        int(self.encoder[i, 1]),
                         scans[i].astype(np.float32),
                     )
                 )
@@ -338,10 +409,12 @@ class WorldProcess:
                 )
                 if answered is not None:
                     self.stats["round_trip_s"].append(answered - published_at)
+                for nrid in live - self._answered:
+                    self.sim.set_wheels(nrid, 0.0, 0.0)  # no command for this tick: stop
             for nrid in self.dead:
                 self.sim.set_wheels(nrid, 0.0, 0.0)
             result = self.sim.step()
-            encoder = result.encoder_ticks
+            self.encoder = result.encoder_ticks
             scans = result.scans
             for kind, a, b in result.new_collisions:
                 what = (
@@ -366,6 +439,7 @@ class WorldProcess:
                     int(self.sim.collisions["robot_robot"]),
                 )
             )
+            self._checkpoint()
             if self.recorder.mission_done(self.sim, formation, live):
                 held_since = result.t if held_since is None else held_since
                 if result.t - held_since >= END_HOLD_S:
@@ -388,6 +462,14 @@ class WorldProcess:
                 return f"duration {sc.duration_s:.0f} s exceeded"
         return "interrupted"
 
+    def _note_seq(self, msg: CmdMsg) -> None:
+        """Track each robot's command sequence; after a resume, record how far it moved on:
+        a robot that acted while the world was gone would show a gap of more than one step."""
+        if self._seq_at_resume is not None and msg.nrid in self._seq_at_resume:
+            before = self._seq_at_resume.pop(msg.nrid)
+            self.resumed[-1].setdefault("cmd_seq_gap", {})[str(msg.nrid)] = msg.seq - before
+        self.last_cmd_seq[msg.nrid] = msg.seq
+
     def _collect_until(
         self,
         deadline: float,
@@ -402,6 +484,7 @@ class WorldProcess:
         Returns when (monotonic) the last live robot answered this tick, None if one did not.
         """
         waiting = set(live)
+        self._answered = set()
         last = None
         while True:
             remaining = deadline - time.monotonic()
@@ -421,6 +504,12 @@ class WorldProcess:
             self.sim.set_wheels(msg.nrid, msg.w_left, msg.w_right)
             last_cmd_wall[msg.nrid] = seen
             waiting.discard(msg.nrid)
+            self._answered.add(msg.nrid)
+            self._note_seq(msg)
+
+
+class ResumeError(RuntimeError):
+    """The run folder has no usable checkpoint to resume from."""
 
 
 class _Publishers:

@@ -86,7 +86,12 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         help="zenoh mode (default: the config file's, else peer)",
     )
     g.add_argument("--zenoh-config", metavar="FILE.json5", default=None, help="zenoh config file")
-    g.add_argument("--swarm-id", metavar="ID", default="default", help="swarm id (key prefix)")
+    g.add_argument(
+        "--swarm-id",
+        metavar="ID",
+        default=None,
+        help="swarm id (key prefix; default: 'default', or the scenario's for the world)",
+    )
     g.add_argument(
         "--lease-ms",
         metavar="MS",
@@ -172,7 +177,9 @@ def options_from_args(args: argparse.Namespace) -> ZenohOptions:
         raise TransportConfigError(f"--mode: expected one of {', '.join(MODES)}, got {mode!r}")
     connect = tuple(validate_endpoint(e, "--connect") for e in getattr(args, "connect", []) or [])
     listen = tuple(validate_endpoint(e, "--listen") for e in getattr(args, "listen", []) or [])
-    swarm_id = getattr(args, "swarm_id", "default")
+    swarm_id = getattr(args, "swarm_id", None)
+    if swarm_id is None:
+        swarm_id = "default"
     try:
         validate_swarm_id(swarm_id)
     except ValueError as e:

@@ -130,7 +130,7 @@ CASES: list[tuple[str, list[str], str]] = [
     (
         "world without --scenario",
         ["world"],
-        "swarm world: the following arguments are required: --scenario",
+        "swarm world: --scenario: required (or --resume RUN_DIR)",
     ),
     ("--seed x", ["up", "--seed", "x"], "swarm up: argument --seed: invalid int value: 'x'"),
     (
