@@ -87,6 +87,7 @@ class RobotBrain:
     _last_reassign_t: float = -math.inf
     _nominal: FormationMatrix | None = None
     _waiting_since: float | None = None
+    next_in_line: bool = False
     _nominal_key: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
@@ -175,6 +176,9 @@ class RobotBrain:
             if tracked == 0:  # no slot yet (just rejoined) or nobody to track: wait in place
                 tracked = leader or 0
         self.twist = twist
+        # The robot that would lead if the leader went now: its process preloads what leading
+        # needs, so a take-over costs a tick, not an import.
+        self.next_in_line = not leading and successor(live - {leader}) == self.nrid
         w_l, w_r = wheels_from_body(twist.v, twist.omega, p.wheel_radius_m, p.half_axle_m)
         self.seq += 1
         pose_msg = PoseMsg(

@@ -59,6 +59,12 @@ RECENT_FORMATIONS = 16  # formation payloads remembered: our own puts (a subscri
 # them back) and states already accepted (the same state by put and by query reply)
 
 
+def _preload_leading(done: threading.Event) -> None:
+    """Import what leading needs (scipy.optimize, ~45 MB and ~0.3 s) ahead of a take-over."""
+    done.set()
+    import scipy.optimize  # noqa: F401
+
+
 class RobotError(RuntimeError):
     """A robot cannot start (for example, no world answered); exit code 1."""
 
@@ -314,6 +320,7 @@ class RobotProcess:
             last_report_t = -REJECT_REPORT_S
             t = 0.0
             last_step_wall = time.monotonic()
+            preloaded = threading.Event()
             try:
                 while not self.stop.is_set():
                     try:
@@ -342,6 +349,10 @@ class RobotProcess:
                             brain.offer_formation(f)
                     out = brain.step(sensors, peers, alive, ages)
                     last_step_wall = time.monotonic()
+                    if brain.next_in_line and not preloaded.is_set():
+                        threading.Thread(
+                            target=_preload_leading, args=(preloaded,), daemon=True
+                        ).start()
                     t = sensors.t
                     with self.inbox.lock:
                         obeyed = brain.formation

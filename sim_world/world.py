@@ -47,6 +47,7 @@ log = logging.getLogger("swarm.world")
 
 CHECKPOINT = "checkpoint.json"
 CHECKPOINT_ARRAYS = "checkpoint-trajectory.npz"
+LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still alive
 ARRAYS_EVERY = 50  # [ticks] between saves of the per-tick history
 MAX_CHECKPOINT_EVENTS = 2000
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
@@ -493,9 +494,13 @@ class WorldProcess:
             if remaining <= 0:
                 return None
             try:
-                msg, seen = self.inbox.cmds.get(timeout=remaining)
+                # Short waits: a robot whose token goes mid-tick (killed) is not waited for.
+                msg, seen = self.inbox.cmds.get(timeout=min(remaining, LOSS_POLL_S))
             except queue.Empty:
-                return None
+                if lockstep:
+                    with self.inbox.lock:
+                        waiting &= self.inbox.alive
+                continue
             if msg.tick != tick:
                 self.stats["late_cmds"] += 1
                 if lockstep:
