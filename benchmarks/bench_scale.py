@@ -1,0 +1,141 @@
+"""Many robot processes in realtime: do they keep up with a 10 Hz world?
+
+For N = 10, 25, 50 robot processes (one Zenoh session each, peers on loopback), an open-field
+mission in a wedge is run in realtime mode (dt 0.1 s, speed 1) for a fixed simulated time.
+Prints, per N: ticks, missed ticks (a tick that started after its slot ended), commands that
+arrived for an older tick, and CPU and peak RSS of the world and of the robots (mean / max).
+
+    .venv/bin/python benchmarks/bench_scale.py [--robots 10 25 50] [--seconds 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._procs import ProcSample, sample  # noqa: E402
+from launcher.up import end_process, spawn  # noqa: E402
+from swarm.formation import library_shape  # noqa: E402
+from swarm.transport import free_tcp_port  # noqa: E402
+
+
+def scenario(n: int, seconds: float, tmp: Path) -> Path:
+    m = library_shape("wedge", n, 1.3)
+    robots = [
+        {"nrid": nrid, "pose": [float(m.slot(nrid)[0]), float(m.slot(nrid)[1]), 0.0]}
+        for nrid in m.nrids
+    ]
+    data = {
+        "name": f"scale-{n}",
+        "description": f"{n} robots in a wedge, open field",
+        "dt": 0.1,
+        "duration": seconds,
+        "formation": {"shape": "wedge", "spacing": 1.3},
+        "robots": robots,
+        "goal": [200.0, 0.0],
+    }
+    path = tmp / f"scale-{n}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def run(n: int, seconds: float, tmp: Path) -> dict:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    common = ["--no-multicast", "--lease-ms", "1000"]
+    cli = [sys.executable, "-m", "launcher.cli"]
+    out = tmp / f"run-{n}"
+    robots = [
+        spawn(
+            [
+                *cli,
+                "robot",
+                "--nrid",
+                str(k),
+                "--connect",
+                endpoint,
+                *common,
+                "--mission-timeout",
+                "120",
+            ],
+            tmp / f"robot{k}.log",
+        )
+        for k in range(1, n + 1)
+    ]
+    world = spawn(
+        [
+            *cli,
+            "world",
+            "--scenario",
+            str(scenario(n, seconds, tmp)),
+            "--out",
+            str(out),
+            "--listen",
+            endpoint,
+            "--realtime",
+            "--no-record",
+            "--startup-timeout",
+            "120",
+            *common,
+        ],
+        tmp / f"world-{n}.log",
+    )
+    stats = {p.pid: ProcSample() for p in [world, *robots]}
+    try:
+        deadline = time.monotonic() + seconds + 180
+        while world.poll() is None and time.monotonic() < deadline:
+            for pid, st in stats.items():
+                sample(pid, st)
+            time.sleep(0.5)  # /proc sampling period
+    finally:
+        for p in [world, *robots]:
+            end_process(p, grace_s=3.0)
+    report = json.loads((out / "report.json").read_text())
+    cpu = np.array([stats[p.pid].cpu_s for p in robots])
+    rss = np.array([stats[p.pid].peak_rss_mb for p in robots])
+    return {
+        "n": n,
+        "ticks": report["ticks"],
+        "missed": report["timing"]["missed_ticks"],
+        "late": report["timing"]["late_commands"],
+        "world_cpu": stats[world.pid].cpu_s,
+        "world_rss": stats[world.pid].peak_rss_mb,
+        "robot_cpu": (cpu.mean(), cpu.max()),
+        "robot_rss": (rss.mean(), rss.max()),
+        "sim": report["sim_time"],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, nargs="+", default=[10, 25, 50])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="swarm-scale-"))
+    print(f"realtime, dt 0.1 s, {args.seconds:.0f} s simulated per run; CPU in s over the run")
+    print(
+        f"{'N':>3} | {'ticks':>5} | {'missed':>6} | {'late cmds':>9} | {'world CPU':>9} | "
+        f"{'world RSS MB':>12} | {'robot CPU mean/max':>18} | {'robot RSS MB mean/max':>21}"
+    )
+    for n in args.robots:
+        r = run(n, args.seconds, tmp)
+        print(
+            f"{r['n']:>3} | {r['ticks']:>5} | {r['missed']:>6} | {r['late']:>9} | "
+            f"{r['world_cpu']:>9.1f} | {r['world_rss']:>12.0f} | "
+            f"{r['robot_cpu'][0]:>8.1f} / {r['robot_cpu'][1]:<7.1f} | "
+            f"{r['robot_rss'][0]:>9.0f} / {r['robot_rss'][1]:<9.0f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
