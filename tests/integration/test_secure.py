@@ -433,3 +433,15 @@ def test_router_that_cannot_listen_is_reported(swarm, tmp_path) -> None:
     run = secure.prepare(tmp_path, NRIDS, port=port, certs_dir=swarm.certs)
     with pytest.raises(secure.SecureProfileError, match="did not start"):
         secure.start_router(run, tmp_path / "router.log")
+
+
+@pytest.mark.timeout(400)
+def test_swarm_up_secure_flies_the_paper_mission(tmp_path) -> None:
+    """`swarm up --secure`: router, certificates and ACL set up by the launcher itself."""
+    from tests.integration.conftest import run_up
+
+    r = run_up(tmp_path / "run", "--scenario", "paper-fig16", "--secure")
+    assert r.returncode == 0 and r.report["success"], r.stdout[-2000:]
+    assert r.report["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert json.loads((tmp_path / "run" / "launcher.json").read_text())["secure"] is True
+    assert r.report["rejected_messages"] == {}
