@@ -25,6 +25,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from launcher.procs import end_process, spawn
 from launcher.view import ViewError, start_live_viewer
 from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
@@ -34,7 +35,6 @@ from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode
 from swarm.transport import ZenohOptions, free_tcp_port, local_options, open_session
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "resume": signal.SIGCONT}
-TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
 
 
 @dataclass
@@ -61,38 +61,6 @@ class _Live:
 
 def _swarm_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "launcher.cli", *args]
-
-
-def spawn(cmd: list[str], log_path: Path) -> subprocess.Popen:
-    """Start a child in its own process group, output to `log_path`."""
-    log = log_path.open("wb")
-    try:
-        return subprocess.Popen(
-            cmd,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-    finally:
-        log.close()
-
-
-def end_process(proc: subprocess.Popen, grace_s: float = TERM_GRACE_S) -> None:
-    """SIGTERM (and SIGCONT, in case it is frozen), then SIGKILL: by the PID we hold."""
-    if proc.poll() is not None:
-        return
-    for sig in (signal.SIGCONT, signal.SIGTERM):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            return
-    try:
-        proc.wait(timeout=grace_s)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=grace_s)
 
 
 def run_up(cfg: UpConfig) -> int:

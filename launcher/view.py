@@ -7,16 +7,15 @@ its gRPC proxy, both bound to 127.0.0.1. Every process started here is ended by 
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import time
 from pathlib import Path
 from urllib.parse import quote
 
+from launcher.procs import end_process, spawn
 from sim_world.recording import RRD_NAME
 
 LOOPBACK = "127.0.0.1"
@@ -101,17 +100,8 @@ def wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float = READY_TI
 
 
 def stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
-    """SIGTERM the viewer's process group by the PID we hold, then SIGKILL."""
-    if proc.poll() is not None:
-        return
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=grace_s)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=grace_s)
+    """End the viewer by the PID we hold (SIGTERM, then SIGKILL)."""
+    end_process(proc, grace_s)
 
 
 def start_web_viewer(
@@ -120,18 +110,7 @@ def start_web_viewer(
     """Serve the web viewer (on a .rrd, or waiting for live data); returns (proc, url, grpc)."""
     grpc_port = free_port()
     web_port = web_port or free_port()
-    out = log_path.open("wb") if log_path is not None else subprocess.DEVNULL
-    try:
-        proc = subprocess.Popen(
-            web_viewer_cmd(grpc_port, web_port, rrd),
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-    finally:
-        if log_path is not None:
-            out.close()  # type: ignore[union-attr]
+    proc = spawn(web_viewer_cmd(grpc_port, web_port, rrd), log_path)
     try:
         wait_for_port(web_port, proc)
         wait_for_port(grpc_port, proc)
@@ -145,17 +124,7 @@ def start_live_viewer(log_path: Path) -> tuple[subprocess.Popen, str, str | None
     """For `swarm up --viewer`: (viewer process, proxy URL for the world, web URL or None)."""
     if has_display():
         grpc_port = free_port()
-        out = log_path.open("wb")
-        try:
-            proc = subprocess.Popen(
-                native_viewer_cmd(grpc_port),
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-        finally:
-            out.close()
+        proc = spawn(native_viewer_cmd(grpc_port), log_path)
         try:
             wait_for_port(grpc_port, proc)
         except ViewError:
