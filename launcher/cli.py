@@ -118,24 +118,35 @@ def cmd_robot(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    from launcher.secure import SecureProfileError, certificate_backend
     from launcher.up import UpConfig, run_up
 
     scenario = _load(args.scenario, args.seed)
     _positive(args.speed, "--speed", "a positive factor")
     out = _out_dir(args.out)
-    return run_up(
-        UpConfig(
-            scenario=scenario,
-            scenario_arg=args.scenario,
-            out=out,
-            realtime=args.realtime,
-            speed=args.speed,
-            seed=args.seed,
-            quiet=args.quiet,
-            viewer=args.viewer,
-            extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
+    if args.secure and certificate_backend() is None:
+        raise UsageError(
+            "--secure: needs the cryptography package (pip install "
+            "'swarm-formation[secure]') or the openssl command"
         )
-    )
+    try:
+        return run_up(
+            UpConfig(
+                scenario=scenario,
+                scenario_arg=args.scenario,
+                out=out,
+                realtime=args.realtime,
+                speed=args.speed,
+                seed=args.seed,
+                quiet=args.quiet,
+                viewer=args.viewer,
+                secure=args.secure,
+                extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
+            )
+        )
+    except SecureProfileError as err:  # e.g. the router could not listen
+        print(f"swarm up: {err}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -170,6 +181,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: {' '.join(message.split())}\n")
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from launcher.router import router_options, run_router
+    from swarm.transport import TransportConfigError
+
+    try:
+        return run_router(router_options(args))
+    except TransportConfigError as err:
+        raise UsageError(str(err)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="swarm",
@@ -186,6 +207,11 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--seed", type=int, default=None, help="seed for random starts and noise")
     up.add_argument("--quiet", action="store_true", help="no progress bar")
     up.add_argument("--viewer", action="store_true", help="open the rerun viewer live")
+    up.add_argument(
+        "--secure",
+        action="store_true",
+        help="TLS with mutual authentication and zenoh access control, through a local router",
+    )
     up.add_argument(
         "--record-all-scans", action="store_true", help="record every robot's lidar hits"
     )
@@ -242,6 +268,10 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="web viewer on 127.0.0.1, not native")
     view.add_argument("--port", type=int, default=0, help="web viewer port (0: a free one)")
     view.set_defaults(func=cmd_view)
+
+    router = sub.add_parser("router", help="a Zenoh router joining networks (zenohd on real sites)")
+    _zenoh_args(router)
+    router.set_defaults(func=cmd_router)
 
     scen = sub.add_parser("scenarios", help="list the built-in scenarios")
     scen.set_defaults(func=cmd_scenarios)

@@ -123,6 +123,16 @@ CASES: list[tuple[str, list[str], str]] = [
         "'router')",
     ),
     (
+        "router in peer mode",
+        ["router", "--mode", "peer"],
+        "swarm router: --mode: swarm router always runs in router mode, got 'peer'",
+    ),
+    (
+        "up --secure with a bad speed",
+        ["up", "--secure", "--speed", "0"],
+        "swarm up: --speed: expected a positive factor, got 0.0",
+    ),
+    (
         "--lease-ms abc",
         ["robot", "--nrid", "1", "--lease-ms", "abc"],
         "swarm robot: argument --lease-ms: invalid int value: 'abc'",
