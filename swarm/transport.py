@@ -83,7 +83,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         action="append",
         default=[],
-        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
     )
     g.add_argument(
         "--mode",
