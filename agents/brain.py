@@ -46,7 +46,7 @@ from swarm.strategy import (
     initial_mode,
     step_mode,
 )
-from swarm.topology import effective_leader, rerooted, successor
+from swarm.topology import effective_leader, rerooted, successor, supersedes
 
 CRUISE_FRACTION = 0.5  # leader cruise speed as a fraction of v_max: followers need headroom
 LAG_SLOW_M = 0.3  # [m] followers' error above which the leader slows down
@@ -104,16 +104,8 @@ class RobotBrain:
     # -- the formation state -----------------------------------------------------------------
     def offer_formation(self, msg: FormationMsg) -> bool:
         """Obey `msg` if it wins: highest epoch, ties lowest leader nRID, then newest."""
-        cur = self.formation
-        if cur is not None:
-            if msg.epoch != cur.epoch:
-                if msg.epoch < cur.epoch:
-                    return False
-            elif msg.leader != cur.leader:
-                if msg.leader > cur.leader:
-                    return False
-            elif msg.t < cur.t:
-                return False
+        if not supersedes(msg, self.formation):
+            return False
         if msg.leader != self.nrid:
             self.mode = None  # someone else leads
         self.formation = msg

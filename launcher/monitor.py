@@ -16,6 +16,7 @@ from rich.text import Text
 
 from swarm.keys import Keys, nrid_from_key
 from swarm.messages import DecodeError, FormationMsg, MissionMsg, PoseMsg, decode
+from swarm.topology import supersedes
 from swarm.transport import ZenohOptions, open_session
 
 SILENT_S = 1.0  # [s] wall clock without a pose: the robot is shown red
@@ -140,7 +141,7 @@ def run_monitor(opts: ZenohOptions, *, once: bool = False, duration_s: float | N
             return
         with state.lock:
             cur = state.formation
-            if cur is None or (msg.epoch, -msg.leader, msg.t) >= (cur.epoch, -cur.leader, cur.t):
+            if supersedes(msg, cur):
                 state.formation = msg
 
     # --once is often piped (no terminal): a wide console keeps every column readable

@@ -32,6 +32,7 @@ from sim_world.recording import rerun_available
 from sim_world.scenario import Scenario
 from swarm.keys import Keys
 from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode, encode
+from swarm.topology import supersedes
 from swarm.transport import ZenohOptions, free_tcp_port, local_options, open_session
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "resume": signal.SIGCONT}
@@ -176,11 +177,7 @@ def run_up(cfg: UpConfig) -> int:
                     return
                 with live.lock:
                     cur = live.formation
-                    if cur is None or (msg.epoch, -msg.leader, msg.t) >= (
-                        cur.epoch,
-                        -cur.leader,
-                        cur.t,
-                    ):
+                    if supersedes(msg, cur):
                         live.formation = msg
 
             subs = [

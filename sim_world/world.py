@@ -41,6 +41,7 @@ from swarm.messages import (
     encode,
 )
 from swarm.params import RobotStart
+from swarm.topology import supersedes
 from swarm.transport import ZenohOptions, open_session
 
 log = logging.getLogger("swarm.world")
@@ -90,17 +91,6 @@ class _Inbox:
             self.rejected[what] = n
         if n & (n - 1) == 0:  # 1, 2, 4, 8 ...: bounded-rate logging
             log.warning("dropped malformed %s message (%d so far): %s", what, n, err)
-
-
-def _obeys(new: FormationMsg, cur: FormationMsg | None) -> bool:
-    """Highest epoch wins; ties: lowest leader nRID; same leader: newest."""
-    if cur is None:
-        return True
-    if new.epoch != cur.epoch:
-        return new.epoch > cur.epoch
-    if new.leader != cur.leader:
-        return new.leader < cur.leader
-    return new.t >= cur.t
 
 
 class WorldProcess:
@@ -182,7 +172,7 @@ class WorldProcess:
             # Who published which epoch, and when: a split brain shows up here.
             seen = self.inbox.publishers.setdefault((msg.leader, msg.epoch), [msg.t, msg.t, 0])
             seen[0], seen[1], seen[2] = min(seen[0], msg.t), max(seen[1], msg.t), seen[2] + 1
-            if _obeys(msg, self.inbox.formation):
+            if supersedes(msg, self.inbox.formation):
                 self.inbox.formation = msg
 
     def _on_event(self, sample: zenoh.Sample) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from collections.abc import Set as AbstractSet
+from typing import Protocol
 
 from swarm.formation import FormationError, FormationMatrix
 
@@ -115,3 +116,30 @@ def rerooted(matrix: FormationMatrix, live: AbstractSet[int]) -> FormationMatrix
     origin = matrix.slot(root)
     slots = {n: (matrix.slot(n) - origin).tolist() for n in tree}
     return FormationMatrix.from_slots(slots, tree)
+
+
+class FormationState(Protocol):
+    """What precedence needs of a formation state (swarm.messages.FormationMsg has it)."""
+
+    epoch: int
+    leader: int
+    t: float
+
+
+def supersedes(new: FormationState, cur: FormationState | None) -> bool:
+    """Whether every robot must obey `new` over `cur` (DESIGN.md §4): the highest epoch wins;
+    at equal epochs the lowest leader nRID; from the same leader, the newest (or as new).
+
+    >>> from types import SimpleNamespace as S
+    >>> supersedes(S(epoch=2, leader=5, t=0.0), S(epoch=1, leader=1, t=9.0))
+    True
+    >>> supersedes(S(epoch=2, leader=5, t=9.0), S(epoch=2, leader=3, t=0.0))
+    False
+    """
+    if cur is None:
+        return True
+    if new.epoch != cur.epoch:
+        return new.epoch > cur.epoch
+    if new.leader != cur.leader:
+        return new.leader < cur.leader
+    return new.t >= cur.t

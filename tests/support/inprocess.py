@@ -16,6 +16,7 @@ from sim_world.report import RunRecorder
 from sim_world.scenario import Scenario
 from swarm.kinematics import Pose2D
 from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
+from swarm.topology import supersedes
 
 
 @dataclass
@@ -78,7 +79,7 @@ class InProcessRun:
             for nrid in live:
                 self.brains[nrid].offer_formation(f)
             cur = self.formation
-            if cur is None or (f.epoch, -f.leader, f.t) >= (cur.epoch, -cur.leader, cur.t):
+            if supersedes(f, cur):
                 self.formation = f
         res = self.sim.step()
         self.encoder, self.scans = res.encoder_ticks, res.scans

@@ -176,3 +176,23 @@ def test_random_trees_and_losses_keep_slots(case):
     m, live = case
     assume(min_slot_distance(m) > 1e-6)  # two robots on one slot is not a formation
     check_fallback_invariants(m, live)
+
+
+@given(
+    st.lists(
+        st.tuples(st.integers(1, 5), st.integers(1, 9), st.floats(0, 100)), min_size=1, max_size=12
+    )
+)
+def test_formation_precedence_picks_highest_epoch_then_lowest_leader_then_newest(states):
+    """Whatever the order of arrival, every robot ends up obeying the same state."""
+    from types import SimpleNamespace
+
+    from swarm.topology import supersedes
+
+    msgs = [SimpleNamespace(epoch=e, leader=ld, t=t) for e, ld, t in states]
+    cur = None
+    for m in msgs:
+        if supersedes(m, cur):
+            cur = m
+    best = max(msgs, key=lambda m: (m.epoch, -m.leader, m.t))
+    assert (cur.epoch, cur.leader, cur.t) == (best.epoch, best.leader, best.t)
