@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
 import msgpack
@@ -54,6 +54,18 @@ class DecodeError(ValueError):
 
 
 # -- messages ----------------------------------------------------------------------------------
+
+
+def _fields_equal(a: object, b: object) -> bool:
+    """Field-wise equality for messages that carry numpy arrays (compared with array_equal)."""
+    if type(a) is not type(b):
+        return NotImplemented  # type: ignore[return-value]
+    for f in fields(a):  # type: ignore[arg-type]
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        same = np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+        if not same:
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -100,15 +112,7 @@ class SensorsMsg:
     ranges: NDArray[np.float32]  # (beams,) [m], finite, >= 0
 
     def __eq__(self, other: object) -> bool:
-        if not isinstance(other, SensorsMsg):
-            return NotImplemented
-        return (self.nrid, self.tick, self.t, self.ticks_left, self.ticks_right) == (
-            other.nrid,
-            other.tick,
-            other.t,
-            other.ticks_left,
-            other.ticks_right,
-        ) and np.array_equal(self.ranges, other.ranges)
+        return _fields_equal(self, other)
 
 
 @dataclass(frozen=True)
@@ -162,23 +166,7 @@ class TruthMsg:
     robot_robot: int  # collision count so far
 
     def __eq__(self, other: object) -> bool:
-        if not isinstance(other, TruthMsg):
-            return NotImplemented
-        return (
-            self.tick,
-            self.t,
-            self.nrids,
-            self.alive,
-            self.robot_obstacle,
-            self.robot_robot,
-        ) == (
-            other.tick,
-            other.t,
-            other.nrids,
-            other.alive,
-            other.robot_obstacle,
-            other.robot_robot,
-        ) and np.array_equal(self.poses, other.poses)
+        return _fields_equal(self, other)
 
 
 @dataclass(frozen=True)
