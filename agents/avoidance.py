@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from swarm.kinematics import Twist
 
 _V_FRACTIONS = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
+ESCAPE_RATE = 0.5  # fraction of w_max for a committed turn in place out of a wedge
 HARD_MARGIN_M = 0.05  # [m] never plan closer than this to an obstacle's surface
 SQUEEZE_SLACK_M = 0.03  # [m] how much closer a squeezed robot may get to slide out
 ACCEPT_MARGIN_M = 0.1  # [m] spare clearance for the command to pass unchanged
@@ -59,8 +60,13 @@ def avoid(
     goal_robot: NDArray[np.float64] | None,
     obstacles_robot: NDArray[np.float64],
     p: AvoidanceParams,
+    escape_sign: float = 0.0,
 ) -> tuple[Twist, bool]:
     """Safe twist near `cmd`; returns (twist, whether avoidance changed it).
+
+    escape_sign: the direction (+1 CCW, -1 CW) of the turn in place this robot started when
+    it last found itself wedged; 0 if none. A wedged robot keeps turning that way until a
+    forward arc is clear: choosing afresh each tick can flip between two directions forever.
 
     goal_robot: where the robot wants to be, in its own frame (None: keep cmd's direction).
     obstacles_robot: obstacle points (P, 2) in the robot frame (lidar hits, neighbours).
@@ -110,6 +116,8 @@ def avoid(
     if vs[k] == 0.0 and far > 0.3:
         # Wedged (no forward arc is clear; it cannot reverse): turn in place toward the clear
         # direction nearest the goal, so that next tick a forward arc opens up.
+        if escape_sign:
+            return Twist(0.0, math.copysign(ESCAPE_RATE * p.w_max, escape_sign)), True
         return Twist(0.0, _escape_turn(goal_robot, pts, need, p)), True
     return Twist(float(vs[k]), float(ws[k])), True
 

@@ -88,6 +88,7 @@ class RobotBrain:
     _nominal: FormationMatrix | None = None
     _waiting_since: float | None = None
     next_in_line: bool = False
+    _escape_sign: float = 0.0
     _nominal_key: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
@@ -389,7 +390,9 @@ class RobotBrain:
         factor = float(np.clip(1.0 - (lag - LAG_SLOW_M) / (LAG_STOP_M - LAG_SLOW_M), 0.0, 1.0))
         # Waiting has a limit: followers that cannot reach slots which only move when the
         # leader does (a dead body or a neighbour in the way) would otherwise wait forever.
-        if factor > 0.0:
+        # "Waiting" is any crawl below the creep speed: a lag hovering near LAG_STOP_M gives a
+        # speed just above zero that would never count as a stop but never gets anywhere.
+        if factor >= CREEP_FRACTION:
             self._waiting_since = None
         elif self._waiting_since is None:
             self._waiting_since = self.t
@@ -482,9 +485,11 @@ class RobotBrain:
         hit = ranges < spec.range_m - 1e-6
         ang = spec.angles()[hit]
         pts = np.stack([ranges[hit] * np.cos(ang), ranges[hit] * np.sin(ang)], axis=-1)
-        safe, _ = avoid(
-            cmd, None if goal_robot is None else np.asarray(goal_robot), pts, self.avoid_params
-        )
+        goal = None if goal_robot is None else np.asarray(goal_robot)
+        safe, changed = avoid(cmd, goal, pts, self.avoid_params, self._escape_sign)
+        wedged = changed and safe.v == 0.0 and safe.omega != 0.0
+        # Commit to the first escape direction until the robot can drive again.
+        self._escape_sign = (self._escape_sign or math.copysign(1.0, safe.omega)) if wedged else 0.0
         return safe
 
 
