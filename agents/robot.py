@@ -52,6 +52,7 @@ log = logging.getLogger("swarm.robot")
 
 MISSION_RETRY_S = 0.5  # [s] between queries while the world is not up yet
 RESUME_GAP_S = 0.5  # [s] wall clock without a tick: we may have been frozen or cut off
+RESUME_GRACE_S = 1.0  # [s] wall clock after such a gap in which staleness proves nothing
 FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
 PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
 REJECT_REPORT_S = 2.0  # [s] simulated, at most this often: the rejected counters as an event
@@ -320,6 +321,7 @@ class RobotProcess:
             last_report_t = -REJECT_REPORT_S
             t = 0.0
             last_step_wall = time.monotonic()
+            grace_until = 0.0
             preloaded = threading.Event()
             try:
                 while not self.stop.is_set():
@@ -347,6 +349,12 @@ class RobotProcess:
                         # old one; the world answers too, being connected to everyone.
                         for f in self._query_formation(session):
                             brain.offer_formation(f)
+                        # Our peers' poses are old because *we* were away: until fresh ones
+                        # arrive, robots whose token is up count as live, or we would take
+                        # the lead from a leader we simply have not heard since.
+                        grace_until = time.monotonic() + RESUME_GRACE_S
+                    if time.monotonic() < grace_until:
+                        ages = dict.fromkeys(ages, 0.0)
                     out = brain.step(sensors, peers, alive, ages)
                     last_step_wall = time.monotonic()
                     if brain.next_in_line and not preloaded.is_set():
