@@ -20,7 +20,10 @@ What this module gives:
 - `router_config(...)`, `client_config(...)`: whole zenoh configs as dicts;
   `write_config(path, conf)` writes one (JSON is valid JSON5).
 - `prepare(out_dir, nrids, ...)`: everything `swarm up --secure` needs for one run folder.
-- ``python -m launcher.secure certs|configs|router``: the same from a shell (deploy/secure/).
+- `write_bundles(certs, out, nrids, ...)`: one self-contained folder per process (its key,
+  certificate, the CA certificate and its config); the compose demo's `pki` service.
+- ``python -m launcher.secure certs|configs|bundles|router``: the same from a shell
+  (deploy/secure/, deploy/docker-compose.secure.yml).
 
 >>> acl = acl_config("demo", [1, 2])
 >>> [r["id"] for r in acl["rules"]][:3]
@@ -526,6 +529,52 @@ def write_config(path: Path | str, conf: dict) -> Path:
     return path
 
 
+def write_bundles(
+    certs_dir: Path | str,
+    out_dir: Path | str,
+    nrids: Iterable[int],
+    *,
+    connect: Sequence[str],
+    listen: Sequence[str],
+    swarm_id: str = "default",
+    monitors: int = 1,
+    lease_ms: int = 1000,
+) -> dict[str, Path]:
+    """One folder per identity, ``<out_dir>/<name>/``, holding only what that process needs.
+
+    Each folder (mode 0700) has ``ca.pem``, ``<name>.pem``, ``<name>-key.pem`` (0600) and
+    ``<name>.json5`` (the router's: ``router.json5``, with the ACL), whose certificate paths
+    point into that same folder: a folder used at the same path where it was written (a
+    compose volume mounted at the same path in the consumer, or a folder copied to the same
+    path on a host) is complete on its own. `certs_dir` must hold the certificates (see
+    `make_certs`); the CA key is never copied. Returns name -> folder.
+    """
+    src = Path(certs_dir)
+    nrids = sorted(set(nrids))
+    names = [ROUTER, *process_names(nrids, monitors)]
+    missing = [n for n in names if not (cert_path(src, n).exists() and key_path(src, n).exists())]
+    if missing or not (src / CA_CERT).exists():
+        raise SecureProfileError(f"{src}: no certificate for {', '.join(missing) or 'the CA'}")
+    folders: dict[str, Path] = {}
+    for name in names:
+        d = Path(out_dir) / name
+        d.mkdir(parents=True, exist_ok=True)
+        os.chmod(d, 0o700)
+        for stale in d.iterdir():  # a folder holds one identity, nothing left from before
+            if stale.is_file() and stale.name.endswith((".pem", ".json5")):
+                stale.unlink()
+        shutil.copyfile(src / CA_CERT, d / CA_CERT)
+        shutil.copyfile(cert_path(src, name), cert_path(d, name))
+        _write_private(key_path(d, name), key_path(src, name).read_bytes())
+        if name == ROUTER:
+            conf = router_config(d, listen, swarm_id, nrids, monitors=monitors, lease_ms=lease_ms)
+        else:
+            conf = client_config(d, name, connect, lease_ms=lease_ms)
+        write_config(d / f"{name}.json5", conf)
+        folders[name] = d
+    return folders
+
+
 @dataclass(frozen=True)
 class SecureRun:
     """What `swarm up --secure` needs: the router to start first, one config per process."""
@@ -669,6 +718,21 @@ def _parse_nrids(text: str) -> list[int]:
     return sorted(set(out))
 
 
+def _router_endpoints(router: str, listen: str | None) -> tuple[list[str], list[str]]:
+    """``HOST:PORT`` of --router and --listen -> (connect, listen) TLS endpoints.
+
+    >>> _router_endpoints("router:7447", None)
+    (['tls/router:7447'], ['tls/router:7447'])
+    """
+    out = []
+    for flag, value in (("--router", router), ("--listen", listen or router)):
+        host, _, port = value.rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(f"{flag}: expected HOST:PORT, got {value!r}")
+        out.append([_tls_endpoint(host.strip("[]"), int(port))])
+    return out[0], out[1]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m launcher.secure", description="secure profile: certificates, configs"
@@ -695,6 +759,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     g.add_argument("--router", default="127.0.0.1:7447", help="HOST:PORT clients connect to")
     g.add_argument("--listen", default=None, help="router listen HOST:PORT (default: --router)")
     g.add_argument("--lease-ms", type=int, default=1000)
+    b = sub.add_parser(
+        "bundles",
+        help="make the certificates and one self-contained folder per process (compose, hosts)",
+    )
+    b.add_argument(
+        "--certs", required=True, help="the CA's folder: CA key and every certificate live here"
+    )
+    b.add_argument("--out", required=True, help="folder for <name>/ bundles")
+    b.add_argument("--robots", type=_parse_nrids, default=[1, 2, 3])
+    b.add_argument("--monitors", type=int, default=1)
+    b.add_argument("--swarm-id", default="default")
+    b.add_argument("--router", required=True, help="HOST:PORT clients connect to")
+    b.add_argument("--listen", default=None, help="router listen HOST:PORT (default: --router)")
+    b.add_argument(
+        "--router-host",
+        action="append",
+        default=[],
+        help="another name or address of the router for its certificate (repeatable)",
+    )
+    b.add_argument("--lease-ms", type=int, default=1000)
+    b.add_argument("--days", type=int, default=CERT_DAYS)
+    b.add_argument("--backend", choices=("auto", "cryptography", "openssl"), default="auto")
     r = sub.add_parser("router", help="run a zenoh router with a config file")
     r.add_argument("config")
     args = parser.parse_args(argv)
@@ -714,11 +800,32 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             print(f"keep {cs.dir / CA_KEY} off the robots: it signs new identities")
             return 0
+        if args.command == "bundles":
+            connect, listen = _router_endpoints(args.router, args.listen)
+            host = args.router.rpartition(":")[0].strip("[]")
+            make_certs(
+                args.certs,
+                args.robots,
+                monitors=args.monitors,
+                router_hosts=list(dict.fromkeys([host, *args.router_host])),
+                days=args.days,
+                backend=args.backend,
+            )
+            folders = write_bundles(
+                args.certs,
+                args.out,
+                args.robots,
+                connect=connect,
+                listen=listen,
+                swarm_id=args.swarm_id,
+                monitors=args.monitors,
+                lease_ms=args.lease_ms,
+            )
+            print(f"one folder per process in {args.out}: {', '.join(folders)}")
+            print(f"{Path(args.certs) / CA_KEY} stays where it is: it signs new identities")
+            return 0
         if args.command == "configs":
-            host, _, port = args.router.rpartition(":")
-            lhost, _, lport = (args.listen or args.router).rpartition(":")
-            connect = [_tls_endpoint(host, int(port))]
-            listen = [_tls_endpoint(lhost, int(lport))]
+            connect, listen = _router_endpoints(args.router, args.listen)
             out = Path(args.out)
             write_config(
                 out / "router.json5",
