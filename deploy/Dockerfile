@@ -1,5 +1,6 @@
-# The swarm runtime in one image: every compose service (world, robot1..robot5) runs one
-# `swarm` process from it. Build context: the repository root.
+# The swarm runtime in one image: every compose service (world, robot1..robot5; with
+# docker-compose.secure.yml also pki, router, monitor) runs one process from it. Build
+# context: the repository root.
 #   docker build -f deploy/Dockerfile -t swarm-formation .
 FROM python:3.12-slim
 
@@ -15,7 +16,10 @@ COPY agents ./agents
 COPY sim_world ./sim_world
 COPY launcher ./launcher
 COPY deploy ./deploy
-RUN pip install . && swarm scenarios >/dev/null
+# The `secure` extra (cryptography) lets the pki service of docker-compose.secure.yml make
+# certificates without relying on an openssl command in the image.
+RUN pip install ".[secure]" && swarm scenarios >/dev/null \
+    && python -c "from launcher.secure import certificate_backend as b; assert b() == 'cryptography'"
 
 # Run folders go to the /runs volume (see docker-compose.yml).
 VOLUME ["/runs"]
