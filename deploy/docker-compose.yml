@@ -10,7 +10,8 @@
 # The world runs lockstep (deterministic, as fast as the containers allow); add "--realtime"
 # to its command for wall-clock pacing (about 250 s of wall clock for paper-fig16).
 # tests/lan/test_compose.py validates this file and runs these commands as written, one
-# network namespace per service.
+# network namespace per service. The same with TLS, mutual authentication and the ACL:
+# docker-compose.secure.yml.
 
 services:
   world:
