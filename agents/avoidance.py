@@ -51,8 +51,11 @@ def clearance_along(paths: NDArray, points: NDArray) -> NDArray[np.float64]:
     """Smallest distance from each rolled-out path (K, T, 2) to any obstacle point (P, 2)."""
     if len(points) == 0:
         return np.full(paths.shape[0], np.inf)
-    d = paths[:, :, None, :] - points[None, None, :, :]
-    return np.sqrt(np.min(np.einsum("ktpi,ktpi->ktp", d, d), axis=(1, 2)))
+    q = paths.reshape(-1, 2)
+    # |q - p|^2 = |q|^2 + |p|^2 - 2 q.p: one matrix product instead of a (K, T, P, 2) array
+    d2 = np.einsum("ki,ki->k", q, q)[:, None] + np.einsum("pi,pi->p", points, points)[None, :]
+    d2 -= 2.0 * (q @ points.T)
+    return np.sqrt(np.maximum(d2.reshape(paths.shape[0], -1).min(axis=1), 0.0))
 
 
 def avoid(

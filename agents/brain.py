@@ -259,10 +259,8 @@ class RobotBrain:
             return False
         spec = p.lidar
         bearing = math.atan2(other.y - self.pose.y, other.x - self.pose.x) - self.pose.theta
-        angles = spec.angles()
-        diff = np.abs((angles - bearing + math.pi) % (2 * math.pi) - math.pi)
-        k = int(np.argmin(diff))
-        if diff[k] > (2 * math.pi / max(spec.beams, 1)):
+        k, off = spec.nearest_beam(bearing)
+        if off > (2 * math.pi / max(spec.beams, 1)):
             return True  # outside the lidar's field of view: trust the network
         return float(sensors.ranges[k]) >= d - p.body_radius_m - 0.25
 
@@ -483,8 +481,7 @@ class RobotBrain:
         spec = self.mission.robot.lidar
         ranges = np.asarray(sensors.ranges, dtype=float)
         hit = ranges < spec.range_m - 1e-6
-        ang = spec.angles()[hit]
-        pts = np.stack([ranges[hit] * np.cos(ang), ranges[hit] * np.sin(ang)], axis=-1)
+        pts = ranges[hit, None] * spec.unit_vectors()[hit]
         goal = None if goal_robot is None else np.asarray(goal_robot)
         safe, changed = avoid(cmd, goal, pts, self.avoid_params, self._escape_sign)
         wedged = changed and safe.v == 0.0 and safe.omega != 0.0

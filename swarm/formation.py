@@ -7,6 +7,7 @@ formation leader) has leader 0 and l_d = phi_d = 0. Slots are positions in the f
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -317,8 +318,15 @@ def library_shape(shape: str, nrids: Sequence[int] | int, spacing: float) -> For
         raise FormationError(f"unknown formation shape {shape!r}; expected one of {SHAPES}")
     if not (math.isfinite(spacing) and spacing > 0):
         raise FormationError(f"formation spacing must be a positive number [m], got {spacing}")
-    ids = list(range(1, nrids + 1)) if isinstance(nrids, int) else sorted(nrids)
+    ids = tuple(range(1, nrids + 1)) if isinstance(nrids, int) else tuple(sorted(nrids))
     if not ids:
         raise FormationError("a formation needs at least one robot")
+    return _library_shape(shape, ids, float(spacing))
+
+
+@functools.lru_cache(maxsize=256)
+def _library_shape(shape: str, ids: tuple[int, ...], spacing: float) -> FormationMatrix:
+    """`library_shape` for validated arguments; matrices are immutable, so they are shared:
+    the leader asks for the same few shapes every tick."""
     m = FormationMatrix.from_columns(_library_columns(shape, len(ids), spacing))
     return m.relabelled({pos: nrid for pos, nrid in enumerate(ids, start=1)})

@@ -22,6 +22,8 @@ def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
     >>> wrap_angle(math.pi) == math.pi
     True
     """
+    if isinstance(angle, (float, int)):  # scalars: math is ~20x cheaper than a numpy round trip
+        return math.pi - ((math.pi - angle) % TWO_PI)
     a = np.asarray(angle, dtype=float)
     wrapped = np.pi - np.mod(np.pi - a, TWO_PI)
     return float(wrapped) if wrapped.ndim == 0 else wrapped
@@ -65,8 +67,11 @@ def robot_to_world(pose: Pose2D, points_robot: ArrayLike) -> NDArray[np.float64]
 
 def world_to_robot(pose: Pose2D, points_world: ArrayLike) -> NDArray[np.float64]:
     """Robot-frame coordinates of world points: the inverse of eq. 1; points shaped (..., 2)."""
-    p = np.asarray(points_world, dtype=float)
     c, s = math.cos(pose.theta), math.sin(pose.theta)
+    if isinstance(points_world, (list, tuple)) and len(points_world) == 2:
+        dx, dy = float(points_world[0]) - pose.x, float(points_world[1]) - pose.y
+        return np.array([c * dx + s * dy, -s * dx + c * dy])
+    p = np.asarray(points_world, dtype=float)
     dx = p[..., 0] - pose.x
     dy = p[..., 1] - pose.y
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
@@ -82,6 +87,8 @@ def unicycle_step(
     >>> [round(float(a), 6) for a in unicycle_step(0.0, 0.0, 0.0, math.pi / 2, math.pi / 2, 1.0)]
     [1.0, 1.0, 1.570796]
     """
+    if all(isinstance(a, (float, int)) for a in (x, y, theta, v, omega)):
+        return _unicycle_step_scalar(x, y, theta, v, omega, dt_s)
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     th = np.asarray(theta, dtype=float)
@@ -95,6 +102,17 @@ def unicycle_step(
     ny = y + chord * np.sin(mid)
     nth = np.asarray(wrap_angle(th + dth), dtype=float)
     return nx, ny, nth
+
+
+def _unicycle_step_scalar(
+    x: float, y: float, theta: float, v: float, omega: float, dt_s: float
+) -> tuple[float, float, float]:
+    """`unicycle_step` for one robot, in plain floats (the robots' per-tick path)."""
+    dth = omega * dt_s
+    half = dth / 2.0
+    chord = v * dt_s * (math.sin(half) / half if half != 0.0 else 1.0)
+    mid = theta + half
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), wrap_angle(theta + dth)
 
 
 def body_from_wheels(
@@ -124,6 +142,11 @@ def wheels_from_body(
     >>> wheels_from_body(0.5, 0.0, 0.05, 0.15)
     (10.0, 10.0)
     """
+    if isinstance(v, (float, int)) and isinstance(omega, (float, int)):
+        return (
+            float((v - omega * half_axle_m) / wheel_radius_m),
+            float((v + omega * half_axle_m) / wheel_radius_m),
+        )
     v = np.asarray(v, dtype=float)
     w = np.asarray(omega, dtype=float)
     w_right = (v + w * half_axle_m) / wheel_radius_m

@@ -29,6 +29,29 @@ class LidarSpec:
         """Beam angles [rad] in the robot frame, beam 0 first (see `beam_angles`)."""
         return beam_angles(self.beams, self.fov_rad)
 
+    def unit_vectors(self) -> NDArray[np.float64]:
+        """(beams, 2) robot-frame unit vectors of the beams (cos, sin of `angles`), cached."""
+        return beam_unit_vectors(self.beams, self.fov_rad)
+
+    def nearest_beam(self, bearing_rad: float) -> tuple[int, float]:
+        """Index of the beam nearest a robot-frame bearing, and its angular distance [rad].
+
+        >>> LidarSpec(beams=4).nearest_beam(1.5)
+        (3, 0.07079632679489656)
+        """
+        full = self.fov_rad >= 2 * math.pi - 1e-9
+        bearing_rad = math.pi - ((math.pi - bearing_rad) % (2 * math.pi))  # to (-pi, pi]
+        if self.beams == 1:
+            k = 0
+        elif full:
+            step = 2 * math.pi / self.beams
+            k = round(((bearing_rad + math.pi) % (2 * math.pi)) / step) % self.beams
+        else:
+            step = self.fov_rad / (self.beams - 1)
+            k = min(max(round((bearing_rad + self.fov_rad / 2) / step), 0), self.beams - 1)
+        a = float(self.angles()[k])
+        return k, abs((a - bearing_rad + math.pi) % (2 * math.pi) - math.pi)
+
 
 @functools.lru_cache(maxsize=32)
 def beam_angles(beams: int, fov_rad: float) -> NDArray[np.float64]:
@@ -49,6 +72,15 @@ def beam_angles(beams: int, fov_rad: float) -> NDArray[np.float64]:
     else:
         out = np.linspace(-fov_rad / 2, fov_rad / 2, beams)
     out.setflags(write=False)  # cached and shared: read-only
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def beam_unit_vectors(beams: int, fov_rad: float) -> NDArray[np.float64]:
+    """(beams, 2) unit vectors along `beam_angles` (read-only, shared)."""
+    ang = beam_angles(beams, fov_rad)
+    out = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    out.setflags(write=False)
     return out
 
 

@@ -42,6 +42,8 @@ Pipeline of `measure_passage`, and the decisions it makes:
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -55,6 +57,7 @@ from swarm.kinematics import Pose2D, pairwise_distances, robot_to_world, world_t
 from swarm.params import LidarSpec
 
 NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
+EXTENT_DIRECT_MAX = 48  # up to this many points, all pairs are cheaper than a convex hull
 OPEN_SIDE = -1  # cluster index of the open side of a side opening (Passage.clusters)
 
 
@@ -132,8 +135,7 @@ def scan_points(
     with np.errstate(invalid="ignore"):
         hit = np.isfinite(r) & (r > 0.0) & (r < spec.range_m - NO_HIT_EPS_M)
     idx = np.flatnonzero(hit)
-    ang = spec.angles()[idx]
-    local = np.stack([r[idx] * np.cos(ang), r[idx] * np.sin(ang)], axis=-1)
+    local = r[idx, None] * spec.unit_vectors()[idx]
     return robot_to_world(pose, local).reshape(-1, 2), idx.astype(np.int64)
 
 
@@ -181,25 +183,15 @@ def _extent(points: NDArray[np.float64]) -> float:
     """Largest distance between two points [m], over their convex hull (few vertices)."""
     if len(points) < 2:
         return 0.0
+    if len(points) <= EXTENT_DIRECT_MAX:
+        return float(pairwise_distances(points, points).max())
     hull = shapely.get_coordinates(shapely.MultiPoint(points).convex_hull)
     return float(pairwise_distances(hull, hull).max()) if len(hull) > 1 else 0.0
 
 
-def _clusters_with_mask(
-    pts: NDArray[np.float64],
-    idx: NDArray[np.int64],
-    inside: NDArray[np.bool_],
-    gap_m: float,
-    spec: LidarSpec,
-    full_circle: bool,
-) -> list[tuple[Cluster, NDArray[np.bool_], NDArray[np.int64]]]:
-    """Whole-scan clusters with the in-window flag and the beam of each point (cluster order)."""
-    out = []
-    for g in _groups(pts, idx, gap_m, spec.beams, full_circle):
-        mask = inside[g]
-        if mask.any():
-            out.append((Cluster.of(pts[g]), mask, idx[g]))
-    return out
+@functools.lru_cache(maxsize=8)
+def _path_line(look_ahead_m: float) -> LineString:
+    return LineString([(0.0, 0.0), (look_ahead_m, 0.0)])
 
 
 def _geometry(local: NDArray[np.float64]) -> shapely.Geometry:
@@ -251,33 +243,37 @@ def measure_passage(
             pts, idx = pts[far], idx[far]
     frame = Pose2D(pose.x, pose.y, heading_rad)
     local = world_to_robot(frame, pts).reshape(-1, 2)
-    all_hits = shapely.MultiPoint(local) if len(local) else shapely.GeometryCollection()
     inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
     full_circle = spec.fov_rad >= 2 * math.pi - 1e-9
     # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
     # is its whole size (a long wall whose end pokes into the window is not a small post).
-    raw, raw_beams = [], []
-    for whole, mask, beams in _clusters_with_mask(
-        pts, idx, inside, robot_width_m, spec, full_circle
-    ):
-        runs = np.split(np.arange(len(mask)), np.flatnonzero(np.diff(mask.astype(int))) + 1)
-        for run in runs:
-            if mask[run[0]]:
-                part = whole.points[run]
-                raw.append(Cluster(_frozen(part), whole.extent_m, _frozen(part.mean(axis=0))))
-                raw_beams.append(beams)
+    raw: list[tuple[Cluster, NDArray[np.float64], NDArray[np.int64]]] = []
+    for g in _groups(pts, idx, robot_width_m, spec.beams, full_circle):
+        mask = inside[g]
+        if not mask.any():
+            continue
+        extent = _extent(pts[g])
+        edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
+        bounds = [0, *edges.tolist(), len(mask)]
+        for lo, hi in itertools.pairwise(bounds):
+            if mask[lo]:  # a run of the obstacle's points inside the window
+                rows = g[lo:hi]
+                part = pts[rows]
+                cluster = Cluster(_frozen(part), extent, _frozen(part.mean(axis=0)))
+                raw.append((cluster, local[rows], idx[g]))
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
-    locals_ = [world_to_robot(frame, c.points).reshape(-1, 2) for c in raw]
-    bearing = [float(np.arctan2(q[:, 1], q[:, 0]).mean()) for q in locals_]
+    bearing = [float(np.arctan2(q[:, 1], q[:, 0]).mean()) for _, q, _ in raw]
     order = np.argsort(bearing, kind="stable")
-    clusters = tuple(raw[i] for i in order)
-    cluster_beams = [raw_beams[i] for i in order]
-    locals_ = [locals_[i] for i in order]
+    clusters = tuple(raw[i][0] for i in order)
+    locals_ = [raw[i][1] for i in order]
+    cluster_beams = [raw[i][2] for i in order]
     geoms = [_geometry(q) for q in locals_]
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
 
     def world(p: ArrayLike) -> NDArray[np.float64]:
-        return _frozen(robot_to_world(frame, np.asarray(p, dtype=float)))
+        x, y = float(p[0]), float(p[1])
+        return _frozen([pose.x + x * c - y * s, pose.y + x * s + y * c])
 
     def passage(a: ArrayLike, b: ArrayLike, ij: tuple[int, int]) -> Passage:
         a_l, b_l = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -295,7 +291,7 @@ def measure_passage(
         if x is not None and 0 < x < look_ahead_m:
             crossing.append(p)
 
-    path_line = LineString([(0.0, 0.0), (look_ahead_m, 0.0)])
+    path_line = _path_line(float(look_ahead_m))
     straddling = [i for i, g in enumerate(geoms) if g.intersects(path_line)]
     passable = [p for p in crossing if p.width_m >= robot_width_m]
     on_path = bool(crossing or straddling)
@@ -306,7 +302,7 @@ def measure_passage(
         bottleneck = min(passable, key=lambda p: p.width_m)
     elif on_path:
         candidates += _side_openings(
-            locals_, geoms, straddling, band, robot_width_m, passage, all_hits
+            locals_, geoms, straddling, band, robot_width_m, passage, local
         )
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
@@ -328,8 +324,9 @@ def measure_passage(
     )
     # A cluster next to a robot may be a fragment of something larger hidden behind it: its
     # size is unknown, so it never counts as a small obstacle.
-    hidden_near = np.unique(np.mod(hidden[:, None] + np.array([-1, 0, 1]), spec.beams))
-    occluded = [bool(np.isin(b, hidden_near).any()) for b in cluster_beams]
+    hidden_near = np.zeros(spec.beams, dtype=bool)
+    hidden_near[np.mod(hidden[:, None] + np.array([-1, 0, 1]), spec.beams)] = True
+    occluded = [bool(hidden_near[b].any()) for b in cluster_beams]
     scattered = (
         on_path
         and not blocked
@@ -354,6 +351,10 @@ def measure_passage(
     )
 
 
+def _multipoint(points: NDArray[np.float64]) -> shapely.Geometry:
+    return shapely.MultiPoint(points) if len(points) else shapely.GeometryCollection()
+
+
 def _nearest_gaps(geoms: list[shapely.Geometry]) -> NDArray[np.float64]:
     """Distance [m] from each cluster to its nearest other cluster (eq. 32's D_i)."""
     g = np.asarray(geoms, dtype=object)
@@ -369,7 +370,7 @@ def _side_openings(
     band: float,
     robot_width_m: float,
     passage: Callable[[ArrayLike, ArrayLike, tuple[int, int]], Passage],
-    all_hits: shapely.Geometry,
+    all_hits: NDArray[np.float64],
 ) -> list[Passage]:
     """Openings beside the outermost dead-ahead clusters, bounded by the band edge; only those
     in sight: no hit of the whole scan (inside the window or not) near the way there."""
@@ -387,7 +388,9 @@ def _side_openings(
         if abs(b[1] - a[1]) < robot_width_m:
             continue
         sight = LineString([(0.0, 0.0), tuple((a + b) / 2)])
-        if any(g.intersects(sight) for g in geoms) or sight.distance(all_hits) < robot_width_m / 2:
+        if any(g.intersects(sight) for g in geoms) or sight.distance(_multipoint(all_hits)) < (
+            robot_width_m / 2
+        ):
             continue
         out.append(passage(a, b, (i, OPEN_SIDE)))
     return out

@@ -122,3 +122,36 @@ def test_pose_is_immutable():
     p = Pose2D(0, 0, 0)
     with pytest.raises(AttributeError):
         p.x = 1.0  # type: ignore[misc]
+
+
+# -- the scalar fast paths agree with the array paths ------------------------------------------
+@given(st.floats(-100, 100, allow_nan=False))
+def test_wrap_angle_scalar_path_matches_array_path(a):
+    assert isinstance(wrap_angle(a), float)
+    assert wrap_angle(a) == pytest.approx(float(wrap_angle(np.array([a]))[0]), abs=1e-12)
+
+
+@given(finite, finite, st.floats(-4, 4), st.floats(-2, 2), st.floats(-5, 5), st.floats(0, 1))
+def test_unicycle_step_scalar_path_matches_array_path(x, y, th, v, w, dt):
+    scalar = unicycle_step(x, y, th, v, w, dt)
+    array = unicycle_step(np.array([x]), np.array([y]), np.array([th]), [v], [w], dt)
+    assert all(isinstance(c, float) for c in scalar)
+    for s, a in zip(scalar[:2], array[:2], strict=True):
+        assert s == pytest.approx(float(a[0]), abs=1e-9)
+    assert math.cos(scalar[2] - float(array[2][0])) == pytest.approx(1.0, abs=1e-12)
+
+
+@given(st.floats(-2, 2), st.floats(-5, 5))
+def test_wheels_from_body_scalar_path_matches_array_path(v, w):
+    scalar = wheels_from_body(v, w, R_WHEEL, HALF_AXLE)
+    array = wheels_from_body(np.array([v]), np.array([w]), R_WHEEL, HALF_AXLE)
+    assert scalar == pytest.approx((float(array[0][0]), float(array[1][0])), abs=1e-12)
+
+
+@given(finite, finite, st.floats(-4, 4), finite, finite)
+def test_world_to_robot_single_point_matches_array_path(x, y, th, px, py):
+    pose = Pose2D(x, y, th)
+    one = world_to_robot(pose, [px, py])
+    many = world_to_robot(pose, np.array([[px, py]]))[0]
+    assert one.shape == (2,)
+    np.testing.assert_allclose(one, many, atol=1e-9)

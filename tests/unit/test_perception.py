@@ -268,3 +268,25 @@ def test_passage_points_are_in_the_world_frame():
     np.testing.assert_allclose((a + b) / 2, rep.waypoint)
     assert sorted([a[0], b[0]]) == pytest.approx([8.5, 11.5], abs=1e-6)
     assert robot_to_world(pose, [0.0, 0.0]).tolist() == [10.0, 5.0]
+
+
+# -- LidarSpec.nearest_beam: arithmetic, checked against the argmin over every beam -------------
+@settings(max_examples=300, deadline=None)
+@given(
+    st.sampled_from([(360, 2 * math.pi), (7, 2 * math.pi), (180, math.pi), (90, 4.0), (2, 0.5)]),
+    st.floats(-10, 10, allow_nan=False),
+)
+def test_nearest_beam_matches_the_brute_force_argmin(beams_fov, bearing):
+    spec = LidarSpec(beams=beams_fov[0], fov_rad=beams_fov[1])
+    diff = np.abs((spec.angles() - bearing + math.pi) % (2 * math.pi) - math.pi)
+    k, off = spec.nearest_beam(bearing)
+    assert off == pytest.approx(float(diff.min()), abs=1e-9)
+    assert diff[k] == pytest.approx(float(diff.min()), abs=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=2, max_size=120))
+def test_cluster_extent_is_the_largest_pairwise_distance(points):
+    p = np.array(points)
+    brute = max(math.dist(a, b) for a in p for b in p)
+    assert Cluster.of(p).extent_m == pytest.approx(brute, abs=1e-9)

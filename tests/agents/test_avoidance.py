@@ -1,0 +1,41 @@
+"""Local avoidance (agents.avoidance): the clearance kernel and what it guarantees."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.avoidance import AvoidanceParams, arc_rollout, avoid, clearance_along
+from swarm.kinematics import Twist
+
+PARAMS = AvoidanceParams(body_radius_m=0.2, margin_m=0.2, v_max=0.5, w_max=2.0)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(0, 0.5), st.floats(-2, 2)), min_size=1, max_size=20),
+    st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=0, max_size=60),
+)
+def test_clearance_along_is_the_smallest_point_to_path_distance(twists, points):
+    v, w = np.array(twists).T
+    paths = arc_rollout(v, w, 1.5, 8)
+    pts = np.array(points).reshape(-1, 2)
+    got = clearance_along(paths, pts)
+    for k in range(len(v)):
+        want = min((math.dist(q, p) for q in paths[k] for p in pts), default=math.inf)
+        assert got[k] == pytest.approx(want, abs=1e-6)
+
+
+def test_avoid_keeps_a_clear_command_and_turns_away_from_a_wall_ahead():
+    cmd = Twist(0.5, 0.0)
+    assert avoid(cmd, np.array([2.0, 0.0]), np.array([[0.0, 2.5]]), PARAMS) == (cmd, False)
+    wall = np.column_stack([np.full(41, 0.6), np.linspace(-1.0, 1.0, 41)])
+    safe, changed = avoid(cmd, np.array([2.0, 0.0]), wall, PARAMS)
+    assert changed
+    # whatever it chose keeps the body clear of the wall over the horizon
+    path = arc_rollout(np.array([safe.v]), np.array([safe.omega]), 1.5, 8)
+    assert clearance_along(path, wall)[0] >= PARAMS.body_radius_m
