@@ -46,7 +46,8 @@ from swarm.messages import (
     encode,
 )
 from swarm.params import Mission
-from swarm.transport import ZenohOptions, open_session
+from swarm.strategy import ENUMERATE_MAX
+from swarm.transport import ZenohOptions, direct, open_session
 
 log = logging.getLogger("swarm.robot")
 
@@ -61,7 +62,8 @@ RECENT_FORMATIONS = 16  # formation payloads remembered: our own puts (a subscri
 
 
 def _preload_leading(done: threading.Event) -> None:
-    """Import what leading needs (scipy.optimize, ~45 MB and ~0.3 s) ahead of a take-over."""
+    """Import what leading a large team needs (scipy.optimize, ~45 MB and ~0.3 s) ahead of a
+    take-over; teams of up to ENUMERATE_MAX + 1 robots never need it."""
     done.set()
     import scipy.optimize  # noqa: F401
 
@@ -323,6 +325,8 @@ class RobotProcess:
             last_step_wall = time.monotonic()
             grace_until = 0.0
             preloaded = threading.Event()
+            if len(mission.nrids) - 1 <= ENUMERATE_MAX:
+                preloaded.set()  # slots are assigned without scipy: nothing to preload
             try:
                 while not self.stop.is_set():
                     try:

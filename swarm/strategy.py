@@ -18,6 +18,8 @@
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -81,6 +83,41 @@ def to_formation_frame(
     return {k: rot @ (np.asarray(v, dtype=float) - o) for k, v in world_xy.items()}
 
 
+ENUMERATE_MAX = 7  # up to this many followers, assignments are enumerated (7! = 5040)
+
+
+@functools.lru_cache(maxsize=ENUMERATE_MAX)
+def _permutations(n: int) -> NDArray[np.int64]:
+    return np.array(list(itertools.permutations(range(n))), dtype=np.int64).reshape(-1, n)
+
+
+def min_cost_assignment(cost: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Rows and columns of a minimum-total-cost perfect assignment of a square cost matrix.
+
+    Small teams (n <= ENUMERATE_MAX) enumerate every permutation: exact, and no scipy, whose
+    optimize package costs a robot process ~45 MB of memory. Larger ones use scipy's
+    linear_sum_assignment, imported only then.
+
+    >>> [c.tolist() for c in min_cost_assignment([[4.0, 1.0], [2.0, 9.0]])]
+    [[0, 1], [1, 0]]
+    """
+    c = np.asarray(cost, dtype=float)
+    n = c.shape[0]
+    if c.ndim != 2 or c.shape[1] != n:
+        raise ValueError(f"min_cost_assignment: expected a square matrix, got shape {c.shape}")
+    rows = np.arange(n)
+    if n == 0:
+        return rows, rows.copy()
+    if n <= ENUMERATE_MAX:
+        perms = _permutations(n)
+        best = int(np.argmin(c[rows, perms].sum(axis=1)))
+        return rows, perms[best].copy()
+    from scipy.optimize import linear_sum_assignment
+
+    r, cols = linear_sum_assignment(c)
+    return np.asarray(r, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+
+
 def assign_slots(
     positions: Mapping[int, ArrayLike], target: FormationMatrix, leader: int
 ) -> FormationMatrix:
@@ -91,7 +128,7 @@ def assign_slots(
     leader's position, so world positions relative to the leader work once rotated. The robots
     (keys) may differ from target's labels but must be as many. The leader takes the root
     (slot 1); the other robots take the remaining slots with minimum total squared travel
-    (linear_sum_assignment).
+    (`min_cost_assignment`).
 
     >>> col = library_shape("column", 3, 1.0)
     >>> assign_slots({5: (0, 0), 7: (-2.1, 0), 9: (-0.9, 0)}, col, leader=5).columns()
@@ -111,11 +148,7 @@ def assign_slots(
         rel = np.array([np.asarray(positions[k], dtype=float) - p0 for k in others])
         slot_ids = [j for j in target.nrids if j != root]
         slots = np.array([target.slot(j) - target.slot(root) for j in slot_ids])
-        # Imported here: scipy.optimize pulls in most of scipy (~45 MB), which a robot process
-        # only needs when it leads.
-        from scipy.optimize import linear_sum_assignment
-
-        rows, cols = linear_sum_assignment(pairwise_distances(rel, slots) ** 2)
+        rows, cols = min_cost_assignment(pairwise_distances(rel, slots) ** 2)
         mapping.update({slot_ids[c]: others[r] for r, c in zip(rows, cols, strict=True)})
     return target.relabelled(mapping)
 

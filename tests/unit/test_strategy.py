@@ -29,6 +29,7 @@ from swarm.strategy import (
     assign_slots,
     decide_sigma,
     initial_mode,
+    min_cost_assignment,
     slot_change_distance,
     step_mode,
     to_formation_frame,
@@ -298,3 +299,29 @@ def test_blocked_applies_at_once_and_keeps_the_held_geometry():
 def test_decision_is_immutable():
     with pytest.raises(dataclasses.FrozenInstanceError):
         decide(7.0).sigma = 1  # type: ignore[misc]
+
+
+# -- min_cost_assignment: enumeration for small teams, scipy beyond ---------------------------
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(1, 10).flatmap(
+        lambda n: st.lists(
+            st.lists(st.floats(0, 100, allow_nan=False), min_size=n, max_size=n),
+            min_size=n,
+            max_size=n,
+        )
+    )
+)
+def test_min_cost_assignment_is_optimal_and_a_permutation(rows):
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.array(rows)
+    r, c = min_cost_assignment(cost)
+    assert sorted(c.tolist()) == list(range(len(cost)))
+    ref_r, ref_c = linear_sum_assignment(cost)
+    assert cost[r, c].sum() == pytest.approx(cost[ref_r, ref_c].sum(), abs=1e-9)
+
+
+def test_min_cost_assignment_rejects_a_non_square_matrix():
+    with pytest.raises(ValueError, match="square"):
+        min_cost_assignment(np.zeros((2, 3)))
