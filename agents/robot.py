@@ -26,6 +26,7 @@ import queue
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import zenoh
@@ -56,6 +57,8 @@ RESUME_GAP_S = 0.5  # [s] wall clock without a tick: we may have been frozen or 
 RESUME_GRACE_S = 1.0  # [s] wall clock after such a gap in which staleness proves nothing
 FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
 PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
+IDLE_DRAIN_S = 0.05  # [s] while no sensors come, the mailboxes are still emptied this often
+MAILBOX = 1024  # samples a mailbox holds between two drains; beyond, the oldest are dropped
 REJECT_REPORT_S = 2.0  # [s] simulated, at most this often: the rejected counters as an event
 RECENT_FORMATIONS = 16  # formation payloads remembered: our own puts (a subscriber hears
 # them back) and states already accepted (the same state by put and by query reply)
@@ -155,6 +158,7 @@ class RobotProcess:
         self.inbox = _Inbox()
         self.stop = threading.Event()
         self.mission_timeout_s = mission_timeout_s
+        self._mailboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
         # set up in run(), once the mission is known, before any subscriber is declared
         self.pose_guard: PoseGuard
         self.sensors_guard: SensorsGuard
@@ -241,6 +245,20 @@ class RobotProcess:
         if why is not None:
             self.inbox.reject(why, f"formation epoch {msg.epoch} leader {msg.leader} t {msg.t}")
 
+    def _drain(self) -> None:
+        """Handle what the mailboxes collected since the last drain, on this thread.
+
+        Poses, formation states and liveliness changes wait in Zenoh ring channels instead of
+        running a Python callback as they arrive: the receiving thread never takes the GIL from
+        the one computing the tick, and a tick reads them all at once.
+        """
+        for sub, handle in self._mailboxes:
+            for _ in range(MAILBOX):
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                handle(sample)
+
     def _report_rejected(self, events_pub, t: float, *, final: bool = False) -> None:
         """Publish the counters (an EventMsg of kind "rejected") if they changed."""
         with self.inbox.lock:
@@ -259,10 +277,11 @@ class RobotProcess:
         deadline = time.monotonic() + PEER_WAIT_S
         want = set(mission.nrids)
         while not self.stop.is_set() and time.monotonic() < deadline:
+            self._drain()
             with self.inbox.lock:
                 if want <= self.inbox.alive:
                     return
-            time.sleep(0.02)  # polling a set filled by Zenoh's callback thread
+            time.sleep(0.02)  # polling mailboxes filled by Zenoh's threads
         with self.inbox.lock:
             missing = sorted(want - self.inbox.alive)
         if missing:
@@ -298,14 +317,22 @@ class RobotProcess:
             cmd_pub = session.declare_publisher(self.keys.cmd(me))
             formation_pub = session.declare_publisher(self.keys.formation)
             events_pub = session.declare_publisher(self.keys.events)
-            entities = [
-                session.declare_subscriber(self.keys.sensors(me), self._on_sensors),
-                session.declare_subscriber(self.keys.all_poses, self._on_pose),
-                session.declare_subscriber(self.keys.formation, self._on_formation),
-                session.liveliness().declare_subscriber(
-                    self.keys.all_alive, self._on_alive, history=True
+            ring = zenoh.handlers.RingChannel
+            on_formation = self._on_formation
+            mailboxes = [
+                (session.declare_subscriber(self.keys.all_poses, ring(MAILBOX)), self._on_pose),
+                (session.declare_subscriber(self.keys.formation, ring(MAILBOX)), on_formation),
+                (
+                    session.liveliness().declare_subscriber(
+                        self.keys.all_alive, ring(MAILBOX), history=True
+                    ),
+                    self._on_alive,
                 ),
             ]
+            self._mailboxes = mailboxes
+            # Sensors wake the tick: handled where they arrive, then queued for this thread.
+            entities = [session.declare_subscriber(self.keys.sensors(me), direct(self._on_sensors))]
+            entities += [sub for sub, _ in mailboxes]
             latest: dict[str, bytes] = {}
 
             def on_formation_query(query: zenoh.Query) -> None:
@@ -317,6 +344,7 @@ class RobotProcess:
             self._await_peers(mission)
             # A late joiner learns the current formation state before it acts (after the
             # peers' tokens are known: a state whose leader holds no token is rejected).
+            self._drain()
             for payload in query_all(session, self.keys.formation, 1.0):
                 self._offer_formation_payload(payload)
             log.info("robot %d up in mission %s", me, mission.name)
@@ -330,14 +358,16 @@ class RobotProcess:
             try:
                 while not self.stop.is_set():
                     try:
-                        sensors = self.inbox.sensors.get(timeout=0.2)
+                        sensors = self.inbox.sensors.get(timeout=IDLE_DRAIN_S)
                     except queue.Empty:
+                        self._drain()
                         continue
                     while not self.inbox.sensors.empty():  # realtime: act on the newest
                         try:
                             sensors = self.inbox.sensors.get_nowait()
                         except queue.Empty:
                             break
+                    self._drain()
                     with self.inbox.lock:
                         incoming, self.inbox.formations = self.inbox.formations, []
                         peers = dict(self.inbox.peers)

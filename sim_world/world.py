@@ -42,7 +42,7 @@ from swarm.messages import (
 )
 from swarm.params import RobotStart
 from swarm.topology import supersedes
-from swarm.transport import ZenohOptions, open_session
+from swarm.transport import ZenohOptions, direct, open_session
 
 log = logging.getLogger("swarm.world")
 
@@ -277,11 +277,11 @@ class WorldProcess:
         try:
             with open_session(self.cfg.zenoh) as session:
                 entities = [
-                    session.declare_subscriber(self.keys.all_cmds, self._on_cmd),
+                    session.declare_subscriber(self.keys.all_cmds, direct(self._on_cmd)),
                     session.liveliness().declare_subscriber(
-                        self.keys.all_alive, self._on_alive, history=True
+                        self.keys.all_alive, direct(self._on_alive), history=True
                     ),
-                    session.declare_subscriber(self.keys.formation, self._on_formation),
+                    session.declare_subscriber(self.keys.formation, direct(self._on_formation)),
                     session.declare_subscriber(self.keys.events, self._on_event),
                     session.declare_queryable(self.keys.mission, self._on_mission_query),
                     session.declare_queryable(self.keys.formation, self._on_formation_query),

@@ -20,7 +20,9 @@ import json
 import os
 import re
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 # Zenoh's TCP links linger up to 10 s when a peer vanishes (a cut link); with the default two
 # receive threads that can stall every message of the process meanwhile. Four receive threads
@@ -289,3 +291,13 @@ def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def direct(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback:
+    """A callback run on the Zenoh thread that received the message.
+
+    zenoh-python's default hands every sample to a Python thread of its own first (one more
+    wake-up and GIL hand-off per message); our callbacks only decode, check and enqueue, so
+    they can run where the message arrives. Never block in one.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
