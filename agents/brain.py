@@ -63,6 +63,16 @@ STALE_WALL_S = 0.5  # [s] ... if it is also this old in wall-clock time
 
 
 @dataclass(frozen=True)
+class LeaderPlan:
+    """What the leader's last planning step decided, for `RobotBrain.act` to drive by."""
+
+    target: tuple[float, float]  # the route waypoint [m] being driven to
+    path_dir: float  # [rad] direction from the leader to `target` when planned
+    applied: Decision  # the strategy's formation and passage waypoint
+    stop: bool  # at the goal or blocked
+
+
+@dataclass(frozen=True)
 class TickOutput:
     wheels: tuple[float, float]  # (w_L, w_R) [rad/s]
     pose: PoseMsg
@@ -90,6 +100,9 @@ class RobotBrain:
     next_in_line: bool = False
     _escape_sign: float = 0.0
     _nominal_key: frozenset[int] = frozenset()
+    _plan: LeaderPlan | None = None
+    _plan_inputs: tuple[SensorsMsg, dict[int, PoseMsg], set[int]] | None = None
+    _planned: tuple[FormationMsg | None, list[tuple[str, str]]] | None = None
 
     def __post_init__(self) -> None:
         p = self.mission.robot
@@ -126,10 +139,38 @@ class RobotBrain:
         live_tokens: set[int],
         wall_age_s: dict[int, float] | None = None,
     ) -> TickOutput:
-        """One tick: odometry, role, command. `peers` are the newest poses heard, `live_tokens`
-        the robots whose liveliness token is up, `wall_age_s` how long ago (wall clock) each
-        pose arrived: a pose is stale only when it is old in simulated time AND in wall time,
-        so a lockstep run at 50x real time does not declare a robot lost over a 20 ms hiccup."""
+        """One whole tick: `act`, then `plan`, as the robot process runs them."""
+        out = self.act(sensors, peers, live_tokens, wall_age_s)
+        formation, events = self.plan()
+        return replace(out, formation=formation or out.formation, events=out.events + tuple(events))
+
+    def plan(self) -> tuple[FormationMsg | None, list[tuple[str, str]]]:
+        """The leader's planning for the tick `act` just commanded: passage ahead, strategy,
+        formation state (eq. 25-33). Its decision steers the leader from the next tick on;
+        the process runs it after sending the command, off the tick's critical path. Returns
+        the formation state to publish (None: nothing new) and events. A no-op for followers,
+        and when `act` had to plan before commanding (the first tick of a leadership)."""
+        planned, self._planned = self._planned, None
+        if planned is not None:
+            return None, []  # already planned (and returned) during act
+        if self._plan_inputs is None:
+            return None, []
+        sensors, fresh, live = self._plan_inputs
+        self._plan_inputs = None
+        return self._plan_lead(sensors, fresh, live)
+
+    def act(
+        self,
+        sensors: SensorsMsg,
+        peers: dict[int, PoseMsg],
+        live_tokens: set[int],
+        wall_age_s: dict[int, float] | None = None,
+    ) -> TickOutput:
+        """One tick's odometry, role and command. `peers` are the newest poses heard,
+        `live_tokens` the robots whose liveliness token is up, `wall_age_s` how long ago (wall
+        clock) each pose arrived: a pose is stale only when it is old in simulated time AND in
+        wall time, so a lockstep run at 50x real time does not declare a robot lost over a
+        20 ms hiccup. A leader then owes a `plan` for this tick."""
         p = self.mission.robot
         self.pose = odometry_step(
             self.pose,
@@ -159,11 +200,21 @@ class RobotBrain:
             leader = successor(live)
         published = None
         leading = leader == self.nrid
+        self._planned = None
+        self._plan_inputs = None
         if leading:
-            twist, published, ev = self._lead(sensors, fresh, live)
-            events += ev
+            cur = self.formation
+            if self._plan is None or cur is None or cur.leader != self.nrid:
+                # The first tick of a leadership: nothing planned to drive by yet.
+                published, ev = self._plan_lead(sensors, fresh, live)
+                events += ev
+                self._planned = (published, ev)
+            else:
+                self._plan_inputs = (sensors, fresh, live)
+            twist = self._drive(sensors, fresh)
             tracked = 0
         else:
+            self._plan = None
             self._nominal = None  # a leader-to-be assigns afresh
             twist, tracked = self._follow(sensors, fresh, live)
             if tracked == 0:  # no slot yet (just rejoined) or nobody to track: wait in place
@@ -265,9 +316,9 @@ class RobotBrain:
         return float(sensors.ranges[k]) >= d - p.body_radius_m - 0.25
 
     # -- leader ------------------------------------------------------------------------------
-    def _lead(
+    def _plan_lead(
         self, sensors: SensorsMsg, fresh: dict[int, PoseMsg], live: set[int]
-    ) -> tuple[Twist, FormationMsg | None, list[tuple[str, str]]]:
+    ) -> tuple[FormationMsg | None, list[tuple[str, str]]]:
         m = self.mission
         events: list[tuple[str, str]] = []
         cur = self.formation
@@ -371,9 +422,17 @@ class RobotBrain:
             self._published = msg
             self._last_publish_t = self.t
         self.formation = msg
+        self._plan = LeaderPlan(target, path_dir, applied, bool(at_goal or blocked))
+        return out, events
+
+    def _drive(self, sensors: SensorsMsg, fresh: dict[int, PoseMsg]) -> Twist:
+        """The leader's command toward what the last plan decided, from where it is now."""
+        assert self._plan is not None
+        m = self.mission
+        target, path_dir, applied = self._plan.target, self._plan.path_dir, self._plan.applied
         self.error = 0.0
-        if at_goal or blocked:
-            return self._safe(Twist(0.0, 0.0), None, sensors), out, events
+        if self._plan.stop:
+            return self._safe(Twist(0.0, 0.0), None, sensors)
         aim = target
         if applied.sigma != SCATTER and applied.waypoint is not None:
             # Put the formation's lateral centre, not the leader, on the passage's centre: an
@@ -399,7 +458,7 @@ class RobotBrain:
         cruise = CRUISE_FRACTION * m.robot.v_max * factor
         cmd = goto_command(self.pose, aim, cruise, self.limits)
         goal = world_to_robot(self.pose, list(aim))
-        return self._safe(cmd, goal, sensors), out, events
+        return self._safe(cmd, goal, sensors)
 
     def _reassign(self, positions: dict[int, np.ndarray]) -> None:
         """Swap slots when that cuts the formation's total squared travel clearly (the leader

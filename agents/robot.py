@@ -389,7 +389,7 @@ class RobotProcess:
                         grace_until = time.monotonic() + RESUME_GRACE_S
                     if time.monotonic() < grace_until:
                         ages = dict.fromkeys(ages, 0.0)
-                    out = brain.step(sensors, peers, alive, ages)
+                    out = brain.act(sensors, peers, alive, ages)
                     last_step_wall = time.monotonic()
                     if brain.next_in_line and not preloaded.is_set():
                         threading.Thread(
@@ -401,16 +401,20 @@ class RobotProcess:
                         self.inbox.obeyed_epoch = obeyed.epoch if obeyed is not None else 0
                         now_t = self.inbox.now_t
                         self.inbox.now_t = t if now_t is None else max(now_t, t)
+                    # The pose before the command: the peers need it before the next tick.
                     source = zenoh.SourceInfo(pose_pub_id, out.pose.seq & 0xFFFFFFFF)  # u32
                     pose_pub.put(encode(out.pose), source_info=source)
                     cmd_pub.put(encode(CmdMsg(me, out.pose.seq, sensors.tick, *out.wheels)))
-                    if out.formation is not None:
-                        payload = encode(out.formation)
+                    # The leader plans after commanding: its decision steers the next tick.
+                    planned, planned_events = brain.plan()
+                    formation = planned or out.formation
+                    if formation is not None:
+                        payload = encode(formation)
                         latest["formation"] = payload
                         with self.inbox.lock:
                             self.inbox.own_formations.append(payload)
                         formation_pub.put(payload)
-                    for kind, text in out.events:
+                    for kind, text in (*out.events, *planned_events):
                         log.info("%s: %s", kind, text)
                         events_pub.put(encode(EventMsg(sensors.t, f"robot/{me}", kind, text)))
                     if t - last_report_t >= REJECT_REPORT_S:

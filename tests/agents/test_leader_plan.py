@@ -1,0 +1,67 @@
+"""The leader commands first and plans after (agents.brain: `act`, then `plan`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.brain import RobotBrain
+from swarm.formation import library_shape
+from swarm.kinematics import Pose2D
+from swarm.messages import PoseMsg, SensorsMsg
+from swarm.params import LidarSpec, Mission, RobotParams, RobotStart
+
+LIDAR = LidarSpec(beams=360, range_m=8.0)
+STARTS = {1: (0.0, 0.0), 2: (-1.3, 0.0)}
+
+
+def _brain() -> RobotBrain:
+    starts = tuple(RobotStart(n, x, y, 0.0) for n, (x, y) in STARTS.items())
+    mission = Mission(
+        "plan", "default", 0.1, RobotParams(lidar=LIDAR), library_shape("column", 2, 1.3),
+        "column", 1.3, starts, (50.0, 0.0),
+    )  # fmt: skip
+    return RobotBrain(mission, 1, Pose2D(0.0, 0.0, 0.0))
+
+
+def _tick(tick: int, ranges: np.ndarray) -> tuple[SensorsMsg, dict[int, PoseMsg]]:
+    peer = PoseMsg(2, tick, 0.1 * tick, -1.3, 0.0, 0.0, 0.0, 0.0, "follower", 1, 1, 0.0)
+    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, ranges.astype(np.float32)), {2: peer}
+
+
+def test_first_tick_of_a_leadership_plans_before_commanding():
+    brain = _brain()
+    sensors, peers = _tick(1, np.full(360, 8.0))
+    out = brain.act(sensors, peers, {1, 2})
+    assert out.formation is not None and out.formation.leader == 1 and out.formation.epoch == 1
+    assert any(kind == "leader" for kind, _ in out.events)
+    assert brain.plan() == (None, [])  # nothing left to plan for this tick
+
+
+def test_later_ticks_plan_after_the_command_and_steer_the_next_one():
+    brain = _brain()
+    brain.step(*_tick(1, np.full(360, 8.0)), {1, 2})
+    # A wall across the way ahead appears: this tick's command still drives by the open-way
+    # plan; the plan made after it sees the wall, and the next command obeys that plan.
+    ang = LIDAR.angles()
+    with np.errstate(divide="ignore"):
+        wall = np.where(np.cos(ang) > 0.05, 2.0 / np.cos(ang), np.inf)
+    ranges = np.minimum(wall, 8.0)
+    out = brain.act(*_tick(2, ranges), {1, 2})
+    assert out.formation is None
+    assert out.wheels[0] > 0 and out.wheels[1] > 0  # driving on: the old plan
+    formation, _ = brain.plan()
+    assert formation is not None and formation.stopped and formation.sigma == -1  # blocked
+    nxt = brain.act(*_tick(3, ranges), {1, 2})
+    assert nxt.wheels == (0.0, 0.0)
+
+
+def test_step_is_act_then_plan():
+    a, b = _brain(), _brain()
+    for tick in (1, 2, 3):
+        sensors, peers = _tick(tick, np.full(360, 8.0))
+        whole = a.step(sensors, peers, {1, 2})
+        part = b.act(sensors, peers, {1, 2})
+        formation, events = b.plan()
+        assert whole.wheels == part.wheels
+        assert whole.formation == (formation or part.formation)
+        assert whole.events == part.events + tuple(events)
