@@ -281,7 +281,7 @@ class RobotBrain:
         root = self.formation.leader if self.formation is not None else 0
         if lp.role == "leader" or root not in fresh:
             return heading
-        w = float(np.clip(1.0 - (lp.error - CHAIN_TRUST_M) / CHAIN_TRUST_M, 0.0, 1.0))
+        w = min(max(1.0 - (lp.error - CHAIN_TRUST_M) / CHAIN_TRUST_M, 0.0), 1.0)
         base = fresh[root].theta
         return float(wrap_angle(base + w * wrap_angle(heading - base)))
 
@@ -444,7 +444,7 @@ class RobotBrain:
             if world_to_robot(self.pose, list(shifted))[0] > 0.5:
                 aim = shifted
         lag = max((q.error for n, q in fresh.items() if n in applied.matrix.nrids), default=0.0)
-        factor = float(np.clip(1.0 - (lag - LAG_SLOW_M) / (LAG_STOP_M - LAG_SLOW_M), 0.0, 1.0))
+        factor = min(max(1.0 - (lag - LAG_SLOW_M) / (LAG_STOP_M - LAG_SLOW_M), 0.0), 1.0)
         # Waiting has a limit: followers that cannot reach slots which only move when the
         # leader does (a dead body or a neighbour in the way) would otherwise wait forever.
         # "Waiting" is any crawl below the creep speed: a lag hovering near LAG_STOP_M gives a

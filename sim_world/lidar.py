@@ -125,8 +125,9 @@ def _beam_intervals(
     for shift in (0.0, TWO_PI):
         lo = np.floor((rel - shift) / step_rad).astype(np.int64) - _BEAM_PAD
         hi = np.floor((rel + width_rad - shift) / step_rad).astype(np.int64) + _BEAM_PAD
-        los.append(np.clip(lo, 0, beams))
-        his.append(np.clip(hi, -1, beams - 1))
+        # np.minimum/np.maximum, not np.clip: its dtype checks cost more than the work here
+        los.append(np.minimum(np.maximum(lo, 0), beams))
+        his.append(np.minimum(np.maximum(hi, -1), beams - 1))
     return np.concatenate(los), np.concatenate(his)
 
 
@@ -297,7 +298,8 @@ class LidarScene:
         if rng is not None and spec.noise_m > 0.0:
             hit = ranges < range_m
             ranges[hit] += rng.normal(0.0, spec.noise_m, size=int(hit.sum()))
-            np.clip(ranges, 0.0, range_m, out=ranges)
+            np.maximum(ranges, 0.0, out=ranges)
+            np.minimum(ranges, range_m, out=ranges)
         return ranges
 
     def _cast_segments(
@@ -320,7 +322,7 @@ class LidarScene:
         ex = seg[..., 2] - seg[..., 0]
         ey = seg[..., 3] - seg[..., 1]
         cwe = wx * ey - wy * ex  # cross(w, e) < 0: the edge faces the origin
-        u = np.clip(-(wx * ex + wy * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        u = np.minimum(np.maximum(-(wx * ex + wy * ey) / (ex * ex + ey * ey), 0.0), 1.0)
         dist = np.hypot(wx + u * ex, wy + u * ey)
         keep = (cand >= 0) & (dist <= range_m)
         inside = self.inside(o)

@@ -106,12 +106,14 @@ class WorldSim:
         A dead robot ignores commands (its wheels stay at zero).
         """
         i = self.index_of(nrid)
-        w = np.array([w_left, w_right], dtype=float)
-        if not np.isfinite(w).all():
-            raise ValueError(f"wheels of nRID {nrid}: expected finite [rad/s], got {w.tolist()}")
+        w_left, w_right = float(w_left), float(w_right)
+        if not (math.isfinite(w_left) and math.isfinite(w_right)):
+            raise ValueError(
+                f"wheels of nRID {nrid}: expected finite [rad/s], got {[w_left, w_right]}"
+            )
         if self.alive[i]:
             lim = self.params.wheel_speed_max
-            self.wheel[i] = np.clip(w, -lim, lim)
+            self.wheel[i] = (min(max(w_left, -lim), lim), min(max(w_right, -lim), lim))
 
     def set_all_wheels(self, w: ArrayLike) -> None:
         """Command all wheel speeds at once: (N, 2) [rad/s] in `nrids` order, clamped."""
@@ -121,7 +123,7 @@ class WorldSim:
                 f"wheels: expected finite ({len(self.nrids)}, 2) [rad/s], got shape {arr.shape}"
             )
         lim = self.params.wheel_speed_max
-        self.wheel = np.where(self.alive[:, None], np.clip(arr, -lim, lim), 0.0)
+        self.wheel = np.where(self.alive[:, None], np.minimum(np.maximum(arr, -lim), lim), 0.0)
 
     def stop(self, nrid: int) -> None:
         """Zero the wheels of a robot (it keeps its body and may be commanded again)."""
