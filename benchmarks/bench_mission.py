@@ -5,7 +5,8 @@ Runs `paper-fig16` in lockstep (world + five robot processes on loopback, exactl
 published -> last command received, measured by the world) p50/p99/max, and CPU seconds and
 peak RSS per robot process. In the same run it measures a bare Zenoh ping-pong between two
 Python processes with the same payload sizes (a sensors message out, a command back) and prints
-our round trip as a ratio to that floor.
+our round trip as a ratio to that floor, and the swarm's whole message pattern with no work in
+it (`_skeleton.py`): the floor of a lockstep tick for this many robot processes here.
 
     .venv/bin/python benchmarks/bench_mission.py [--scenario paper-fig16] [--pings 3000]
 """
@@ -26,9 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
+from benchmarks._skeleton import skeleton_ticks  # noqa: E402
 from launcher.up import end_process, spawn  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
-from swarm.messages import CmdMsg, SensorsMsg, encode  # noqa: E402
+from swarm.messages import CmdMsg, PoseMsg, SensorsMsg, encode  # noqa: E402
 from swarm.transport import free_tcp_port  # noqa: E402
 
 PONG = r"""
@@ -126,15 +128,19 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-fig16")
     ap.add_argument("--pings", type=int, default=3000)
+    ap.add_argument("--skeleton-ticks", type=int, default=2000)
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
     beams = sc.mission.robot.lidar.beams
     sensors = len(encode(SensorsMsg(1, 1, 0.1, 10, 10, np.zeros(beams, np.float32))))
     cmd = len(encode(CmdMsg(1, 1, 1, 1.0, 1.0)))
+    pose = len(encode(PoseMsg(1, 1, 0.1, 1.0, 1.0, 0.1, 0.5, 0.1, "follower", 1, 1, 0.01)))
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         report, stats, wall = run_mission(args.scenario, out)
     floor = ping_pong(args.pings, sensors, cmd)
+    n_robots = len(sc.mission.starts)
+    tick_s, bare = skeleton_ticks(n_robots, args.skeleton_ticks, sensors, pose, cmd)
     rt = report["timing"].get("tick_round_trip_ms", {})
     print(
         f"scenario {args.scenario}: success={report['success']}  "
@@ -152,6 +158,17 @@ def main() -> int:
     )
     if rt:
         print(f"ratio ours / floor: p50 {rt['p50'] / p50:.1f}x  p99 {rt['p99'] / p99:.1f}x")
+    b50, b99 = np.percentile(bare, 50), np.percentile(bare, 99)
+    per_tick = report["wall_time"] / max(report["ticks"], 1) * 1e3
+    print(
+        f"the same messages with no work in them (benchmarks/_skeleton.py, {n_robots} robots), "
+        f"n={len(bare)}: {tick_s * 1e3:.2f} ms per tick "
+        f"({sc.mission.dt_s / tick_s:.0f}x real time at this dt), "
+        f"round trip p50 {b50:.2f} ms  p99 {b99:.2f} ms"
+    )
+    print(
+        f"mission wall per tick {per_tick:.2f} ms = {per_tick / (tick_s * 1e3):.1f}x the skeleton's"
+    )
     print(f"{'process':>8} | {'CPU s':>6} | {'CPU % of wall':>13} | {'peak RSS MB':>11}")
     for name, st in stats.items():
         print(
