@@ -115,6 +115,28 @@ class RobotBrain:
         )
         self.d_r = p.theoretical_width_m
 
+    def heard_poses(self) -> frozenset[int] | None:
+        """Whose poses this robot needs each tick; None: everybody's.
+
+        The formation leader and the robot next in line need everybody's (slot assignment,
+        lag, the perception's ignore list; a successor must know where everyone is). A
+        follower needs the formation leader's (its heading, its liveness) and its designated
+        chain up to the root, in the formation it obeys and in the nominal one the strategy
+        returns to: its effective leader and the sight rule's fallbacks are on that chain.
+        """
+        f = self.formation
+        matrix = f.matrix if f is not None else self.mission.formation
+        nominal = f.nominal if f is not None else self.mission.formation
+        leader = f.leader if f is not None else self.mission.formation.root
+        if leader == self.nrid or self.next_in_line:
+            return None
+        want = {leader}
+        for m in (matrix, nominal):
+            if self.nrid in m.nrids:
+                want.update(m.chain(self.nrid))
+        want.discard(self.nrid)
+        return frozenset(want)
+
     # -- the formation state -----------------------------------------------------------------
     def offer_formation(self, msg: FormationMsg) -> bool:
         """Obey `msg` if it wins: highest epoch, ties lowest leader nRID, then newest."""

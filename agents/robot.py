@@ -59,6 +59,7 @@ FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
 PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
 IDLE_DRAIN_S = 0.05  # [s] while no sensors come, the mailboxes are still emptied this often
 MAILBOX = 1024  # samples a mailbox holds between two drains; beyond, the oldest are dropped
+POSE_KEEP_S = 5.0  # [s] wall clock a pose subscription outlives the need for it
 REJECT_REPORT_S = 2.0  # [s] simulated, at most this often: the rejected counters as an event
 RECENT_FORMATIONS = 16  # formation payloads remembered: our own puts (a subscriber hears
 # them back) and states already accepted (the same state by put and by query reply)
@@ -150,6 +151,59 @@ def fetch_mission(
     raise RobotError(f"no world answered on {keys.mission} within {timeout_s:.0f} s ({last})")
 
 
+class PoseMailboxes:
+    """The pose subscriptions of one robot: everybody's (one wildcard), or one per nRID.
+
+    Every robot hearing every pose each tick is N² deliveries a tick; a follower only needs
+    the poses `RobotBrain.heard_poses` names. The leader and the robot next in line hear
+    everybody, and a robot that once did keeps doing so (no switch back, so no sample is ever
+    delivered twice). A per-nRID subscription outlives the need for it by POSE_KEEP_S (the
+    chain changes back and forth with the strategy); when it goes, that robot's pose is
+    forgotten, so that it counts as live by its token rather than lost by a stale pose.
+    """
+
+    def __init__(self, session: zenoh.Session, keys: Keys, capacity: int) -> None:
+        self.session, self.keys, self.capacity = session, keys, capacity
+        self.everybody: zenoh.Subscriber | None = None
+        self.single: dict[int, zenoh.Subscriber] = {}
+        self.wanted_at: dict[int, float] = {}
+
+    def subscribers(self) -> list[zenoh.Subscriber]:
+        return [self.everybody] if self.everybody is not None else list(self.single.values())
+
+    def want(self, nrids: frozenset[int] | None, now: float, drain: Callable[[], None]) -> set[int]:
+        """Hear `nrids` (None: everybody) from now on; returns the nRIDs no longer heard."""
+        ring = zenoh.handlers.RingChannel
+        if self.everybody is not None:
+            return set()
+        if nrids is None:
+            drain()  # what the single subscriptions hold, before they go
+            for sub in self.single.values():
+                sub.undeclare()
+            self.single.clear()
+            self.everybody = self.session.declare_subscriber(
+                self.keys.all_poses, ring(self.capacity)
+            )
+            return set()
+        for n in nrids:
+            self.wanted_at[n] = now
+            if n not in self.single:
+                self.single[n] = self.session.declare_subscriber(
+                    self.keys.pose(n), ring(self.capacity)
+                )
+        gone = {n for n in self.single if now - self.wanted_at[n] > POSE_KEEP_S}
+        if gone:
+            drain()
+            for n in gone:
+                self.single.pop(n).undeclare()
+        return gone
+
+    def close(self) -> None:
+        for sub in self.subscribers():
+            sub.undeclare()
+        self.everybody, self.single = None, {}
+
+
 class RobotProcess:
     def __init__(self, nrid: int, opts: ZenohOptions, mission_timeout_s: float = 30.0) -> None:
         self.nrid = nrid
@@ -159,6 +213,7 @@ class RobotProcess:
         self.stop = threading.Event()
         self.mission_timeout_s = mission_timeout_s
         self._mailboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
+        self._poses: PoseMailboxes | None = None
         # set up in run(), once the mission is known, before any subscriber is declared
         self.pose_guard: PoseGuard
         self.sensors_guard: SensorsGuard
@@ -252,7 +307,10 @@ class RobotProcess:
         running a Python callback as they arrive: the receiving thread never takes the GIL from
         the one computing the tick, and a tick reads them all at once.
         """
-        for sub, handle in self._mailboxes:
+        boxes = list(self._mailboxes)
+        if self._poses is not None:
+            boxes += [(sub, self._on_pose) for sub in self._poses.subscribers()]
+        for sub, handle in boxes:
             for _ in range(MAILBOX):
                 sample = sub.try_recv()
                 if sample is None:
@@ -319,8 +377,9 @@ class RobotProcess:
             events_pub = session.declare_publisher(self.keys.events)
             ring = zenoh.handlers.RingChannel
             on_formation = self._on_formation
+            self._poses = PoseMailboxes(session, self.keys, MAILBOX)
+            self._poses.want(brain.heard_poses(), time.monotonic(), lambda: None)
             mailboxes = [
-                (session.declare_subscriber(self.keys.all_poses, ring(MAILBOX)), self._on_pose),
                 (session.declare_subscriber(self.keys.formation, ring(MAILBOX)), on_formation),
                 (
                     session.liveliness().declare_subscriber(
@@ -391,6 +450,12 @@ class RobotProcess:
                         ages = dict.fromkeys(ages, 0.0)
                     out = brain.act(sensors, peers, alive, ages)
                     last_step_wall = time.monotonic()
+                    gone = self._poses.want(brain.heard_poses(), time.monotonic(), self._drain)
+                    if gone:
+                        with self.inbox.lock:
+                            for n in gone:
+                                self.inbox.peers.pop(n, None)
+                                self.inbox.heard.pop(n, None)
                     if brain.next_in_line and not preloaded.is_set():
                         threading.Thread(
                             target=_preload_leading, args=(preloaded,), daemon=True
@@ -425,6 +490,7 @@ class RobotProcess:
                 token.undeclare()
                 for ent in entities:
                     ent.undeclare()
+                self._poses.close()
         return 0
 
 

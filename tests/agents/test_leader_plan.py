@@ -65,3 +65,29 @@ def test_step_is_act_then_plan():
         assert whole.wheels == part.wheels
         assert whole.formation == (formation or part.formation)
         assert whole.events == part.events + tuple(events)
+
+
+def test_who_hears_whose_pose():
+    from swarm.messages import FormationMsg
+
+    col = library_shape("column", 4, 1.3)
+    starts = tuple(RobotStart(n, -1.3 * (n - 1), 0.0, 0.0) for n in (1, 2, 3, 4))
+    mission = Mission(
+        "heard", "default", 0.1, RobotParams(lidar=LIDAR), col, "column", 1.3, starts, (50.0, 0.0)
+    )
+    brains = {s.nrid: RobotBrain(mission, s.nrid, Pose2D(s.x, s.y, 0.0)) for s in starts}
+    # before any formation state: the mission's formation, rooted at robot 1
+    assert brains[1].heard_poses() is None  # the leader hears everybody
+    assert brains[4].heard_poses() == {1, 2, 3}  # its chain to the root
+    assert brains[2].heard_poses() == {1}
+    brains[2].next_in_line = True
+    assert brains[2].heard_poses() is None
+    # in a triangle every follower tracks robot 1; the nominal column still counts
+    tri = library_shape("triangle", 4, 1.3)
+    f = FormationMsg(
+        epoch=1, leader=1, sigma=2, rho=0.5, d_max=2.0, scale=1.0, matrix=tri, shape="triangle",
+        nominal=col, nominal_shape="column", spacing=1.3, waypoint=None, goal=(50.0, 0.0),
+        route=(), route_index=0, reason="test", t=0.0, stopped=False,
+    )  # fmt: skip
+    brains[3].offer_formation(f)
+    assert brains[3].heard_poses() == {1, 2}

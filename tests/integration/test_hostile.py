@@ -626,8 +626,13 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path) -> None
         "formation_claims_me",
         "formation_future",
     )
+    # A pose for an nRID outside the mission comes on that nRID's own key, and only a robot
+    # that subscribes to every pose key hears it: the leader and the robot next in line (a
+    # follower subscribes only to the poses it tracks, agents.robot.PoseMailboxes).
+    hears_all = {e["nrid"] for e in report["leaders"]} | {sorted(nrids)[1]}
     for n, counts in robots.items():
-        missing = [r for r in everyone if counts.get(r, 0) == 0]
+        expected = [r for r in everyone if r != "pose_unknown_nrid" or n in hears_all]
+        missing = [r for r in expected if counts.get(r, 0) == 0]
         assert not missing, (n, missing, counts)
     seen = set().union(*robots.values())
     print(json.dumps({"sent": sent, "world": world, "robots": robots}))  # for -s / CI logs
