@@ -49,11 +49,19 @@ def scenario(n: int, seconds: float, tmp: Path) -> Path:
     return path
 
 
-def run(n: int, seconds: float, tmp: Path) -> dict:
+def run(n: int, seconds: float, tmp: Path, topology: str) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     common = ["--no-multicast", "--lease-ms", "1000"]
     cli = [sys.executable, "-m", "launcher.cli"]
-    out = tmp / f"run-{n}"
+    out = tmp / f"run-{n}-{topology}"
+    router = None
+    if topology == "router":
+        # one router, everybody its client: N links instead of a full mesh of N (N - 1) / 2
+        router = spawn([*cli, "router", "--listen", endpoint, *common], tmp / f"router-{n}.log")
+        common = [*common, "--mode", "client"]
+        world_at = ["--connect", endpoint]
+    else:
+        world_at = ["--listen", endpoint]
     robots = [
         spawn(
             [
@@ -79,8 +87,7 @@ def run(n: int, seconds: float, tmp: Path) -> dict:
             str(scenario(n, seconds, tmp)),
             "--out",
             str(out),
-            "--listen",
-            endpoint,
+            *world_at,
             "--realtime",
             "--no-record",
             "--startup-timeout",
@@ -89,7 +96,8 @@ def run(n: int, seconds: float, tmp: Path) -> dict:
         ],
         tmp / f"world-{n}.log",
     )
-    stats = {p.pid: ProcSample() for p in [world, *robots]}
+    everyone = [world, *robots] + ([router] if router is not None else [])
+    stats = {p.pid: ProcSample() for p in everyone}
     try:
         deadline = time.monotonic() + seconds + 180
         while world.poll() is None and time.monotonic() < deadline:
@@ -97,7 +105,7 @@ def run(n: int, seconds: float, tmp: Path) -> dict:
                 sample(pid, st)
             time.sleep(0.5)  # /proc sampling period
     finally:
-        for p in [world, *robots]:
+        for p in everyone:
             end_process(p, grace_s=3.0)
     report = json.loads((out / "report.json").read_text())
     cpu = np.array([stats[p.pid].cpu_s for p in robots])
@@ -112,6 +120,7 @@ def run(n: int, seconds: float, tmp: Path) -> dict:
         "robot_cpu": (cpu.mean(), cpu.max()),
         "robot_rss": (rss.mean(), rss.max()),
         "sim": report["sim_time"],
+        "router_cpu": stats[router.pid].cpu_s if router is not None else None,
     }
 
 
@@ -119,21 +128,32 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, nargs="+", default=[10, 25, 50])
     ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument(
+        "--topology",
+        choices=["peer", "router"],
+        nargs="+",
+        default=["peer", "router"],
+        help="peer: a full mesh on loopback (what swarm up runs); router: clients of one router",
+    )
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="swarm-scale-"))
     print(f"realtime, dt 0.1 s, {args.seconds:.0f} s simulated per run; CPU in s over the run")
     print(
-        f"{'N':>3} | {'ticks':>5} | {'missed':>6} | {'late cmds':>9} | {'world CPU':>9} | "
-        f"{'world RSS MB':>12} | {'robot CPU mean/max':>18} | {'robot RSS MB mean/max':>21}"
+        f"{'topology':>8} | {'N':>3} | {'ticks':>5} | {'missed':>6} | {'late cmds':>9} | "
+        f"{'world CPU':>9} | {'world RSS MB':>12} | {'robot CPU mean/max':>18} | "
+        f"{'robot RSS MB mean/max':>21} | {'router CPU':>10}"
     )
-    for n in args.robots:
-        r = run(n, args.seconds, tmp)
-        print(
-            f"{r['n']:>3} | {r['ticks']:>5} | {r['missed']:>6} | {r['late']:>9} | "
-            f"{r['world_cpu']:>9.1f} | {r['world_rss']:>12.0f} | "
-            f"{r['robot_cpu'][0]:>8.1f} / {r['robot_cpu'][1]:<7.1f} | "
-            f"{r['robot_rss'][0]:>9.0f} / {r['robot_rss'][1]:<9.0f}"
-        )
+    for topology in args.topology:
+        for n in args.robots:
+            r = run(n, args.seconds, tmp, topology)
+            router_cpu = "-" if r["router_cpu"] is None else f"{r['router_cpu']:.1f}"
+            print(
+                f"{topology:>8} | {r['n']:>3} | {r['ticks']:>5} | {r['missed']:>6} | "
+                f"{r['late']:>9} | {r['world_cpu']:>9.1f} | {r['world_rss']:>12.0f} | "
+                f"{r['robot_cpu'][0]:>8.1f} / {r['robot_cpu'][1]:<7.1f} | "
+                f"{r['robot_rss'][0]:>9.0f} / {r['robot_rss'][1]:<9.0f} | {router_cpu:>10}",
+                flush=True,
+            )
     return 0
 
 
