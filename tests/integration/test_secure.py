@@ -327,26 +327,38 @@ def test_unknown_common_name_can_neither_publish_nor_subscribe(swarm, open_as) -
 def test_openssl_certificates_work_with_the_profile(tmp_path: Path) -> None:
     secure.make_certs(tmp_path / "certs", [1], backend="openssl")
     run = secure.prepare(tmp_path, [1], certs_dir=tmp_path / "certs")
-    inbox = Inbox()
     with (
         router_process(run, tmp_path / "router.log"),
         zenoh.open(zenoh.Config.from_file(str(run.configs["world"]))) as world,
         zenoh.open(zenoh.Config.from_file(str(run.robot(1)))) as robot,
         zenoh.open(zenoh.Config.from_file(str(run.configs["monitor"]))) as monitor,
     ):
-        world.declare_subscriber(KEYS.formation, inbox)
-        world.declare_queryable(KEYS.mission, lambda q: q.reply(KEYS.mission, b"real"))
-        bad, good = (
-            monitor.declare_publisher(KEYS.formation),
-            robot.declare_publisher(KEYS.formation),
-        )
-        wait_until(matched(bad), "the monitor's publisher to match")
-        wait_until(matched(good), "robot 1's publisher to match")
-        bad.put(b"monitor")
-        round_trip(monitor)
-        good.put(b"robot")
-        inbox.wait_for(b"robot")
-        assert b"monitor" not in inbox.payloads()
+        got = formation_puts_seen_by(world, bad=monitor, good=robot)
+    assert b"from robot" in got and b"from monitor" not in got, got
+
+
+def formation_puts_seen_by(
+    world: zenoh.Session, *, bad: zenoh.Session, good: zenoh.Session
+) -> list[bytes]:
+    """What `world`'s formation subscriber receives of a put by `bad`, then one by `good`.
+
+    The order is proved by a query round trip of `bad`'s (the router has processed, and
+    refused, its put before `good` puts), so `good`'s arrival means `bad`'s is not coming.
+    """
+    inbox = Inbox()
+    world.declare_subscriber(KEYS.formation, inbox)
+    world.declare_queryable(KEYS.mission, lambda q: q.reply(KEYS.mission, b"real"))
+    bad_pub, good_pub = (
+        bad.declare_publisher(KEYS.formation),
+        good.declare_publisher(KEYS.formation),
+    )
+    wait_until(matched(bad_pub), "the refused publisher to match")
+    wait_until(matched(good_pub), "the allowed publisher to match")
+    bad_pub.put(b"from monitor")
+    round_trip(bad)
+    good_pub.put(b"from robot")
+    inbox.wait_for(b"from robot")
+    return inbox.payloads()
 
 
 # -- a whole mission with the profile on ---------------------------------------------------

@@ -24,10 +24,7 @@ from pathlib import Path
 import zenoh
 
 from launcher import secure
-from swarm.keys import Keys
-from tests.integration.test_secure import Inbox, matched, round_trip, wait_until
-
-KEYS = Keys("default")
+from tests.integration.test_secure import formation_puts_seen_by
 
 
 def _config(path: Path) -> zenoh.Config:
@@ -46,25 +43,12 @@ def no_certificate(monitor: Path) -> tuple[bool, str]:
 
 
 def monitor_formation(world: Path, robot: Path, monitor: Path) -> tuple[bool, str]:
-    inbox = Inbox()
     with (
         zenoh.open(_config(world)) as world_s,
         zenoh.open(_config(monitor)) as bad_s,
         zenoh.open(_config(robot)) as good_s,
     ):
-        world_s.declare_subscriber(KEYS.formation, inbox)
-        world_s.declare_queryable(KEYS.mission, lambda q: q.reply(KEYS.mission, b"real"))
-        bad, good = (
-            bad_s.declare_publisher(KEYS.formation),
-            good_s.declare_publisher(KEYS.formation),
-        )
-        wait_until(matched(bad), "the monitor's formation publisher to match")
-        wait_until(matched(good), "the robot's formation publisher to match")
-        bad.put(b"from monitor")
-        round_trip(bad_s)  # the router has processed (and refused) the monitor's put
-        good.put(b"from robot")
-        inbox.wait_for(b"from robot")
-        got = inbox.payloads()
+        got = formation_puts_seen_by(world_s, bad=bad_s, good=good_s)
     return b"from monitor" not in got, f"the world's subscriber received {got!r}"
 
 
