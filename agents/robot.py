@@ -196,6 +196,7 @@ class PoseMailboxes:
             drain()
             for n in gone:
                 self.single.pop(n).undeclare()
+                del self.wanted_at[n]
         return gone
 
     def close(self) -> None:
@@ -450,12 +451,6 @@ class RobotProcess:
                         ages = dict.fromkeys(ages, 0.0)
                     out = brain.act(sensors, peers, alive, ages)
                     last_step_wall = time.monotonic()
-                    gone = self._poses.want(brain.heard_poses(), time.monotonic(), self._drain)
-                    if gone:
-                        with self.inbox.lock:
-                            for n in gone:
-                                self.inbox.peers.pop(n, None)
-                                self.inbox.heard.pop(n, None)
                     if brain.next_in_line and not preloaded.is_set():
                         threading.Thread(
                             target=_preload_leading, args=(preloaded,), daemon=True
@@ -482,6 +477,14 @@ class RobotProcess:
                     for kind, text in (*out.events, *planned_events):
                         log.info("%s: %s", kind, text)
                         events_pub.put(encode(EventMsg(sensors.t, f"robot/{me}", kind, text)))
+                    # Whose poses to hear from the next tick on (after publishing: a new
+                    # subscription is a round of declarations, not for the critical path).
+                    gone = self._poses.want(brain.heard_poses(), time.monotonic(), self._drain)
+                    if gone:
+                        with self.inbox.lock:
+                            for n in gone:
+                                self.inbox.peers.pop(n, None)
+                                self.inbox.heard.pop(n, None)
                     if t - last_report_t >= REJECT_REPORT_S:
                         self._report_rejected(events_pub, t)
                         last_report_t = t
