@@ -18,9 +18,11 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zenoh
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -169,6 +171,8 @@ def run_up(cfg: UpConfig) -> int:
                     return
                 with live.lock:
                     live.truth, live.t = msg, msg.t
+                if schedule is not None:
+                    schedule.due(msg.t)
 
             def on_formation(sample) -> None:
                 try:
@@ -180,23 +184,15 @@ def run_up(cfg: UpConfig) -> int:
                     if supersedes(msg, cur):
                         live.formation = msg
 
+            schedule: FaultSchedule | None = None
             subs = [
                 session.declare_subscriber(keys.truth, on_truth),
                 session.declare_subscriber(keys.formation, on_formation),
             ]
             events_pub = session.declare_publisher(keys.events)
+            schedule = FaultSchedule(faults, robots, start_robot, events_pub)
             try:
-                _watch(
-                    cfg,
-                    console,
-                    procs["world"],
-                    robots,
-                    faults,
-                    live,
-                    events_pub,
-                    lambda: interrupted,
-                    start_robot,
-                )
+                _watch(cfg, console, procs["world"], live, lambda: interrupted)
             finally:
                 for s in subs:
                     s.undeclare()
@@ -245,10 +241,43 @@ def _serve_until_interrupted(console, viewer, url: str, interrupted: bool) -> No
             signal.signal(sig, handler)
 
 
-def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted, restart) -> None:
+class FaultSchedule:
+    """The scenario's faults, each executed as soon as the world's truth shows its time.
+
+    Called from the truth subscriber's callback, not from the display loop: that one wakes
+    every 50 ms of wall clock, which in lockstep at 16x real time is most of a simulated
+    second; from the callback a fault lands within a tick or two of its time.
+    """
+
+    def __init__(
+        self,
+        faults: list,
+        robots: dict[int, subprocess.Popen],
+        restart: Callable[[int], None],
+        events_pub: zenoh.Publisher,
+    ) -> None:
+        self.pending = sorted(faults, key=lambda f: f.at_s)
+        self.robots, self.restart, self.events_pub = robots, restart, events_pub
+        self.lock = threading.Lock()
+
+    def due(self, t: float) -> None:
+        """Execute every fault whose time `t` [s] (simulated) has reached."""
+        with self.lock:
+            while self.pending and t >= self.pending[0].at_s:
+                fault = self.pending.pop(0)
+                proc = self.robots.get(fault.robot)
+                if fault.action == "restart":
+                    self.restart(fault.robot)
+                elif proc is not None and proc.poll() is None:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.pid, SIGNALS[fault.action])
+                text = f"{fault.action} robot {fault.robot}"
+                self.events_pub.put(encode(EventMsg(t, "launcher", "fault", text)))
+
+
+def _watch(cfg, console, world, live, interrupted) -> None:
     sc = cfg.scenario
     goal = sc.mission.goal
-    pending = list(faults)
     progress = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -264,16 +293,6 @@ def _watch(cfg, console, world, robots, faults, live, events_pub, interrupted, r
             time.sleep(0.05)  # UI refresh period, not synchronisation
             with live.lock:
                 t, truth, formation = live.t, live.truth, live.formation
-            while pending and t >= pending[0].at_s:
-                fault = pending.pop(0)
-                proc = robots.get(fault.robot)
-                if fault.action == "restart":
-                    restart(fault.robot)
-                elif proc is not None and proc.poll() is None:
-                    with contextlib.suppress(ProcessLookupError):
-                        os.killpg(proc.pid, SIGNALS[fault.action])
-                text = f"{fault.action} robot {fault.robot}"
-                events_pub.put(encode(EventMsg(t, "launcher", "fault", text)))
             info = f"t={t:6.1f}s"
             if formation is not None and truth is not None:
                 idx = {n: i for i, n in enumerate(truth.nrids)}
