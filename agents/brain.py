@@ -101,8 +101,7 @@ class RobotBrain:
     _escape_sign: float = 0.0
     _nominal_key: frozenset[int] = frozenset()
     _plan: LeaderPlan | None = None
-    _plan_inputs: tuple[SensorsMsg, dict[int, PoseMsg], set[int]] | None = None
-    _planned: tuple[FormationMsg | None, list[tuple[str, str]]] | None = None
+    _plan_inputs: tuple[SensorsMsg, dict[int, PoseMsg], set[int]] | None = None  # owed plan
 
     def __post_init__(self) -> None:
         p = self.mission.robot
@@ -172,9 +171,6 @@ class RobotBrain:
         the process runs it after sending the command, off the tick's critical path. Returns
         the formation state to publish (None: nothing new) and events. A no-op for followers,
         and when `act` had to plan before commanding (the first tick of a leadership)."""
-        planned, self._planned = self._planned, None
-        if planned is not None:
-            return None, []  # already planned (and returned) during act
         if self._plan_inputs is None:
             return None, []
         sensors, fresh, live = self._plan_inputs
@@ -222,7 +218,6 @@ class RobotBrain:
             leader = successor(live)
         published = None
         leading = leader == self.nrid
-        self._planned = None
         self._plan_inputs = None
         if leading:
             cur = self.formation
@@ -230,7 +225,6 @@ class RobotBrain:
                 # The first tick of a leadership: nothing planned to drive by yet.
                 published, ev = self._plan_lead(sensors, fresh, live)
                 events += ev
-                self._planned = (published, ev)
             else:
                 self._plan_inputs = (sensors, fresh, live)
             twist = self._drive(sensors, fresh)

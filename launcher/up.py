@@ -110,7 +110,6 @@ def run_up(cfg: UpConfig) -> int:
     interrupted = False
     live = _Live()
     keys = Keys(sc.mission.swarm_id)
-    faults = sorted(sc.faults, key=lambda f: f.at_s)
 
     def on_sigint(_s: int, _f: object) -> None:
         nonlocal interrupted
@@ -190,7 +189,7 @@ def run_up(cfg: UpConfig) -> int:
                 session.declare_subscriber(keys.formation, on_formation),
             ]
             events_pub = session.declare_publisher(keys.events)
-            schedule = FaultSchedule(faults, robots, start_robot, events_pub)
+            schedule = FaultSchedule(list(sc.faults), robots, start_robot, events_pub)
             try:
                 _watch(cfg, console, procs["world"], live, lambda: interrupted)
             finally:

@@ -82,20 +82,23 @@ class RunRecorder:
         self._last_leader = tuple(state["last_leader"]) if state["last_leader"] else None
         self._blocked_reason = state["blocked_reason"]
 
+    def _history(self) -> dict[str, np.ndarray]:
+        """The per-tick history as arrays (trajectory.npz, and the checkpoint's copy of it)."""
+        return {
+            "t": np.asarray(self.times),
+            "poses": np.asarray(self.poses),
+            "alive": np.asarray(self.alive_hist),
+            "error": np.asarray(self.errors),
+            "sigma": np.asarray(self.sigmas),
+            "rho": np.asarray(self.rhos, dtype=float),
+        }
+
     def save_arrays(self, path: Path) -> None:
         """The per-tick history so far (atomic: written aside, then renamed)."""
         if not self.times:
             return
         tmp = path.with_suffix(".tmp.npz")
-        np.savez(
-            tmp,
-            t=np.asarray(self.times),
-            poses=np.asarray(self.poses),
-            alive=np.asarray(self.alive_hist),
-            error=np.asarray(self.errors),
-            sigma=np.asarray(self.sigmas),
-            rho=np.asarray(self.rhos, dtype=float),
-        )
+        np.savez(tmp, **self._history())
         tmp.replace(path)
 
     def load_arrays(self, path: Path, up_to_t: float) -> None:
@@ -253,12 +256,7 @@ class RunRecorder:
         if self.times:
             np.savez_compressed(
                 self.out_dir / "trajectory.npz",
-                t=np.asarray(self.times),
-                poses=np.asarray(self.poses),
-                alive=np.asarray(self.alive_hist),
-                error=np.asarray(self.errors),
-                sigma=np.asarray(self.sigmas),
-                rho=np.asarray(self.rhos, dtype=float),
+                **self._history(),
                 nrids=np.asarray(list(self.index)),
             )
         return report
