@@ -11,6 +11,7 @@ machine: `bench_mission.py` prints the mission's tick next to it.
 
 from __future__ import annotations
 
+import os
 import queue
 import subprocess
 import sys
@@ -24,7 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 ROBOT = r"""
 import queue, sys, zenoh
+from launcher.procs import pin_from_env
 from swarm.transport import direct, local_options, open_session
+pin_from_env()
 port, me, pose_size, cmd_size = (int(a) for a in sys.argv[1:5])
 pose, cmd = b"p" * pose_size, b"c" * cmd_size
 tick = queue.Queue()
@@ -43,11 +46,41 @@ with open_session(local_options(port, listen=False)) as s:
 
 
 def skeleton_ticks(
-    robots: int, ticks: int, sensors_size: int, pose_size: int, cmd_size: int
+    robots: int,
+    ticks: int,
+    sensors_size: int,
+    pose_size: int,
+    cmd_size: int,
+    pin: bool = True,
 ) -> tuple[float, np.ndarray]:
-    """(wall seconds per tick, round trips [ms]: sensors out -> last command in) of `ticks`."""
+    """(wall seconds per tick, round trips [ms]: sensors out -> last command in) of `ticks`.
+
+    With `pin`, the processes are placed on CPUs as `swarm up` places the mission's.
+    """
+    from launcher.procs import CPUS_ENV, available_cpus, cpu_placement
+
+    world_cpu, robot_cpus = cpu_placement(robots, available_cpus() if pin else ())
+    before = available_cpus()
+    if world_cpu is not None:  # this process is the world: its Zenoh threads start below
+        os.sched_setaffinity(0, {world_cpu})
+    try:
+        sizes = (sensors_size, pose_size, cmd_size)
+        return _ticks(robots, ticks, sizes, robot_cpus, CPUS_ENV)
+    finally:
+        if world_cpu is not None:
+            os.sched_setaffinity(0, before)
+
+
+def _ticks(
+    robots: int,
+    ticks: int,
+    sizes: tuple[int, int, int],
+    robot_cpus: list[int | None],
+    cpus_env: str,
+) -> tuple[float, np.ndarray]:
     from swarm.transport import direct, free_tcp_port, local_options, open_session
 
+    sensors_size, pose_size, cmd_size = sizes
     port = free_tcp_port()
     answers: queue.Queue = queue.Queue()
     up: set[str] = set()
@@ -66,7 +99,10 @@ def skeleton_ticks(
         procs = []
         for i in range(robots):
             args[1] = str(i)
-            procs.append(subprocess.Popen([sys.executable, "-c", ROBOT, *args], cwd=ROOT))
+            env = dict(os.environ)
+            if robot_cpus[i] is not None:
+                env[cpus_env] = str(robot_cpus[i])
+            procs.append(subprocess.Popen([sys.executable, "-c", ROBOT, *args], cwd=ROOT, env=env))
         try:
             if not all_up.wait(60):
                 raise RuntimeError("the skeleton robots did not come up")

@@ -28,9 +28,15 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from benchmarks._skeleton import skeleton_ticks  # noqa: E402
+from launcher.procs import available_cpus, cpu_placement  # noqa: E402
 from launcher.up import end_process, spawn  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
-from swarm.messages import CmdMsg, PoseMsg, SensorsMsg, encode  # noqa: E402
+from swarm.messages import (  # noqa: E402
+    CmdMsg,
+    PoseMsg,
+    SensorsMsg,
+    encode,
+)
 from swarm.transport import free_tcp_port  # noqa: E402
 
 PONG = r"""
@@ -81,8 +87,12 @@ def ping_pong(n: int, out_size: int, back_size: int) -> np.ndarray:
             sub.undeclare()
 
 
-def run_mission(scenario: str, out: Path) -> tuple[dict, dict[str, ProcSample], float]:
+def run_mission(
+    scenario: str, out: Path, pin: bool = True
+) -> tuple[dict, dict[str, ProcSample], float]:
+    """Run `scenario` as `swarm up` does (with its CPU placement unless `pin` is False)."""
     sc = load_scenario(scenario)
+    world_cpu, robot_cpus = cpu_placement(len(sc.mission.starts), available_cpus() if pin else ())
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
@@ -101,12 +111,14 @@ def run_mission(scenario: str, out: Path) -> tuple[dict, dict[str, ProcSample], 
                 *common,
             ],
             out.parent / "world.log",
+            world_cpu,
         )
     }
-    for s in sc.mission.starts:
+    for s, cpu in zip(sc.mission.starts, robot_cpus, strict=True):
         procs[f"robot{s.nrid}"] = spawn(
             [*cli, "robot", "--nrid", str(s.nrid), "--connect", endpoint, *common],
             out.parent / f"robot{s.nrid}.log",
+            cpu,
         )
     stats = {name: ProcSample() for name in procs}
     t0 = time.monotonic()
@@ -129,6 +141,11 @@ def main() -> int:
     ap.add_argument("--scenario", default="paper-fig16")
     ap.add_argument("--pings", type=int, default=3000)
     ap.add_argument("--skeleton-ticks", type=int, default=2000)
+    ap.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="let the OS place the processes (default: swarm up's one CPU per process)",
+    )
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
     beams = sc.mission.robot.lidar.beams
@@ -137,11 +154,20 @@ def main() -> int:
     pose = len(encode(PoseMsg(1, 1, 0.1, 1.0, 1.0, 0.1, 0.5, 0.1, "follower", 1, 1, 0.01)))
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        report, stats, wall = run_mission(args.scenario, out)
+        report, stats, wall = run_mission(args.scenario, out, pin=not args.no_pin)
     floor = ping_pong(args.pings, sensors, cmd)
     n_robots = len(sc.mission.starts)
-    tick_s, bare = skeleton_ticks(n_robots, args.skeleton_ticks, sensors, pose, cmd)
+    tick_s, bare = skeleton_ticks(
+        n_robots, args.skeleton_ticks, sensors, pose, cmd, pin=not args.no_pin
+    )
     rt = report["timing"].get("tick_round_trip_ms", {})
+    cpus = available_cpus()
+    placed = cpu_placement(n_robots, () if args.no_pin else cpus)[0] is not None
+    print(
+        f"{len(cpus)} CPUs; processes "
+        + ("pinned one CPU each, as swarm up does" if placed else "placed by the OS")
+        + ", in every measurement below"
+    )
     print(
         f"scenario {args.scenario}: success={report['success']}  "
         f"sim {report['sim_time']:.1f} s in wall {report['wall_time']:.1f} s "

@@ -141,6 +141,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 quiet=args.quiet,
                 viewer=args.viewer,
                 secure=args.secure,
+                pin=not args.no_pin,
                 extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
             )
         )
@@ -215,6 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument(
         "--record-all-scans", action="store_true", help="record every robot's lidar hits"
     )
+    up.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="let the OS move the processes between CPUs (default: one CPU each when they "
+        "outnumber the cores)",
+    )
     up.set_defaults(func=cmd_up)
 
     world = sub.add_parser("world", help="the world process alone")
@@ -285,6 +292,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+    from launcher.procs import PlacementError, pin_from_env
+
+    try:
+        pin_from_env()  # before any Zenoh thread exists (see launcher.procs)
+    except PlacementError as err:
+        print(f"swarm {args.command}: {err}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         return int(args.func(args))
     except UsageError as err:

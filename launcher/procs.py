@@ -1,4 +1,10 @@
-"""Child processes: each in its own process group, ended by the PID we hold (never by name)."""
+"""Child processes: each in its own process group, ended by the PID we hold (never by name).
+
+On a machine with fewer cores than processes, `swarm up` pins each child (all its threads) to
+one CPU (`cpu_placement`): a process that stays on one core keeps its caches and its Zenoh
+threads next to its main thread. The child pins itself at start from `CPUS_ENV`
+(`pin_from_env`), before it has any other thread, so every thread it creates inherits it.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +12,68 @@ import contextlib
 import os
 import signal
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
+CPUS_ENV = "SWARM_CPUS"  # comma list of CPU numbers the child pins itself to
 
 
-def spawn(cmd: list[str], log_path: Path | None) -> subprocess.Popen:
-    """Start `cmd` in its own process group, its output to `log_path` (or nowhere)."""
+class PlacementError(ValueError):
+    """A bad SWARM_CPUS value: the message names the variable and what was wrong."""
+
+
+def available_cpus() -> tuple[int, ...]:
+    """The CPUs this process may run on, ascending (empty where affinity is not supported)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return ()
+    return tuple(sorted(os.sched_getaffinity(0)))
+
+
+def cpu_placement(n_robots: int, cpus: Sequence[int]) -> tuple[int | None, list[int | None]]:
+    """(the world's CPU, each robot's CPU in nRID order) for `swarm up` on `cpus`.
+
+    The world is on the first CPU and the robots go round-robin from the second, so that in a
+    lockstep tick, where the world waits while the robots compute, the robots spread over
+    every core and the world's core takes the fewest. With one CPU, or at least one per
+    process, nobody is pinned (None): there is nothing to keep apart, or nothing to share.
+    """
+    if len(cpus) < 2 or len(cpus) > n_robots:
+        return None, [None] * n_robots
+    return cpus[0], [cpus[(i + 1) % len(cpus)] for i in range(n_robots)]
+
+
+def pin_from_env() -> None:
+    """Pin this process to the CPUs named in SWARM_CPUS (unset or empty: leave it alone).
+
+    Call it first thing, before any thread starts. Raises PlacementError for a bad value.
+    """
+    value = os.environ.get(CPUS_ENV, "").strip()
+    if not value or not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        cpus = {int(c) for c in value.split(",")}
+    except ValueError:
+        raise PlacementError(
+            f"{CPUS_ENV}={value!r}: expected a comma list of CPU numbers, e.g. 0,1"
+        ) from None
+    try:
+        os.sched_setaffinity(0, cpus)
+    except (OSError, ValueError) as err:  # a CPU this machine (or its cpuset) does not have
+        raise PlacementError(
+            f"{CPUS_ENV}={value!r}: cannot run on CPUs {sorted(cpus)} here ({err})"
+        ) from None
+
+
+def spawn(cmd: list[str], log_path: Path | None, cpu: int | None = None) -> subprocess.Popen:
+    """Start `cmd` in its own process group, its output to `log_path` (or nowhere).
+
+    With `cpu`, the child pins itself to that CPU (see `pin_from_env`).
+    """
     log = log_path.open("wb") if log_path is not None else None
+    env = None
+    if cpu is not None:
+        env = {**os.environ, CPUS_ENV: str(cpu)}
     try:
         return subprocess.Popen(
             cmd,
@@ -21,6 +81,7 @@ def spawn(cmd: list[str], log_path: Path | None) -> subprocess.Popen:
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
+            env=env,
         )
     finally:
         if log is not None:

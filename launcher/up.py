@@ -27,7 +27,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from launcher.procs import end_process, spawn
+from launcher.procs import available_cpus, cpu_placement, end_process, spawn
 from launcher.view import ViewError, start_live_viewer
 from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
@@ -52,6 +52,7 @@ class UpConfig:
     extra_world_args: tuple[str, ...] = ()
     viewer: bool = False  # open the rerun viewer live
     secure: bool = False  # TLS + mTLS + ACL through a local zenoh router (deploy/secure/)
+    pin: bool = True  # pin each child to one CPU when they outnumber the cores (launcher.procs)
 
 
 @dataclass
@@ -128,7 +129,10 @@ def run_up(cfg: UpConfig) -> int:
             from launcher.secure import start_router
 
             procs["router"] = start_router(secure_run, out / "router.log")
-        procs["world"] = spawn(world_cmd, out / "world.log")
+        nrids = [s.nrid for s in sc.mission.starts]
+        world_cpu, robot_cpus = cpu_placement(len(nrids), available_cpus() if cfg.pin else ())
+        cpu_of = dict(zip(nrids, robot_cpus, strict=True))
+        procs["world"] = spawn(world_cmd, out / "world.log", world_cpu)
 
         def write_pids() -> None:
             # Whoever supervises this launcher (a test, a CI job) can end the children by PID.
@@ -148,7 +152,9 @@ def run_up(cfg: UpConfig) -> int:
             if old is not None:
                 log = out / f"robot{nrid}.restart{sum(1 for _ in out.glob(f'robot{nrid}.*'))}.log"
             robots[nrid] = spawn(
-                _swarm_cmd("robot", "--nrid", str(nrid), *robot_zenoh, *common), log
+                _swarm_cmd("robot", "--nrid", str(nrid), *robot_zenoh, *common),
+                log,
+                cpu_of.get(nrid),
             )
             write_pids()
 

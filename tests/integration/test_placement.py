@@ -1,0 +1,87 @@
+"""`swarm up` pins each child to one CPU when they outnumber the cores (launcher.procs)."""
+
+from __future__ import annotations
+
+import collections
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from launcher.procs import CPUS_ENV, available_cpus, cpu_placement, end_process, spawn
+
+ROOT = Path(__file__).resolve().parents[2]
+TIMEOUT_S = 30.0
+
+cpu_sets = st.lists(st.integers(0, 255), min_size=0, max_size=12, unique=True).map(sorted)
+
+
+@given(st.integers(1, 60), cpu_sets)
+def test_placement_balances_the_processes_over_the_cpus(n_robots: int, cpus: list[int]) -> None:
+    world, robots = cpu_placement(n_robots, cpus)
+    assert len(robots) == n_robots
+    if len(cpus) < 2 or len(cpus) > n_robots:  # nothing to share, or nothing to keep apart
+        assert world is None and robots == [None] * n_robots
+        return
+    assert world == cpus[0]  # the world's core takes the fewest robots
+    assert set(robots) <= set(cpus)
+    load = collections.Counter([world, *robots])
+    assert set(load) == set(cpus)  # every core is used
+    assert max(load.values()) - min(load.values()) <= 1
+
+
+def _child_affinity(tmp_path: Path, cpu: int | None) -> str:
+    """What a child started by `spawn` reports: its main thread's CPUs and a later thread's."""
+    code = (
+        "import os, threading\n"
+        "from launcher.procs import pin_from_env\n"
+        "pin_from_env()\n"
+        "seen = []\n"
+        "t = threading.Thread(target=lambda: seen.append("
+        "sorted(os.sched_getaffinity(threading.get_native_id()))))\n"
+        "t.start(); t.join()\n"
+        "print(sorted(os.sched_getaffinity(0)), seen[0])\n"
+    )
+    log = tmp_path / "child.log"
+    proc = spawn([sys.executable, "-c", code], log, cpu)
+    try:
+        proc.wait(TIMEOUT_S)
+    finally:
+        end_process(proc)
+    return log.read_text().strip()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
+def test_a_spawned_child_and_its_threads_run_on_the_cpu_given(tmp_path: Path) -> None:
+    cpu = available_cpus()[-1]
+    assert _child_affinity(tmp_path, cpu) == f"[{cpu}] [{cpu}]"
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
+def test_without_a_cpu_the_child_keeps_every_cpu(tmp_path: Path) -> None:
+    every = list(available_cpus())
+    assert _child_affinity(tmp_path, None) == f"{every} {every}"
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [("zero", "expected a comma list of CPU numbers"), ("100000", "cannot run on CPUs [100000]")],
+)
+def test_a_bad_cpu_list_is_a_usage_error_naming_the_variable(value: str, expected: str) -> None:
+    env = {**os.environ, CPUS_ENV: value}
+    done = subprocess.run(
+        [sys.executable, "-m", "launcher.cli", "robot", "--nrid", "1"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+    )
+    assert done.returncode == 2
+    assert f"{CPUS_ENV}={value!r}" in done.stderr and expected in done.stderr
+    assert "Traceback" not in done.stderr
