@@ -165,6 +165,11 @@ class RobotBrain:
         formation, events = self.plan()
         return replace(out, formation=formation or out.formation, events=out.events + tuple(events))
 
+    @property
+    def plan_owed(self) -> bool:
+        """True when the last `act` left this tick's planning to `plan` (a leader)."""
+        return self._plan_inputs is not None
+
     def plan(self) -> tuple[FormationMsg | None, list[tuple[str, str]]]:
         """The leader's planning for the tick `act` just commanded: passage ahead, strategy,
         formation state (eq. 25-33). Its decision steers the leader from the next tick on;

@@ -20,10 +20,13 @@ robot retries, and fails rather than fly a mission it cannot trust.
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import logging
+import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -31,7 +34,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from agents.brain import RobotBrain
+from agents.brain import RobotBrain, TickOutput
 from swarm.guard import FormationGuard, PoseGuard, RejectCounter, SensorsGuard, source_key
 from swarm.keys import Keys, nrid_from_key
 from swarm.kinematics import Pose2D
@@ -70,6 +73,75 @@ def _preload_leading(done: threading.Event) -> None:
     take-over; teams of up to ENUMERATE_MAX + 1 robots never need it."""
     done.set()
     import scipy.optimize  # noqa: F401
+
+
+class Planner:
+    """Runs the leader's after-command work (`RobotBrain.plan` and what it publishes) on a
+    thread of its own at the lowest CPU priority.
+
+    The plan steers the next tick, not this one, so it has until the next sensors come. At
+    normal priority it would share a core with the followers still computing this tick's
+    commands and delay the tick's end; at nice 19 it takes the core once they are done (the
+    world then steps, so there is time). The tick's thread waits for it before its next act.
+    """
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+        self._work: Callable[[], None] | None = None
+        self._go = threading.Event()
+        self._done = threading.Event()
+        self._done.set()
+        self._thread: threading.Thread | None = None
+        self._closing = False
+        self._error: BaseException | None = None
+
+    def submit(self, work: Callable[[], None]) -> None:
+        """Run `work` on the planner thread; the previous work must be over (`wait`)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+            self._thread.start()
+        self._work = work
+        self._done.clear()
+        self._go.set()
+
+    def wait(self) -> None:
+        """Until the submitted work is over; re-raises what it raised."""
+        self._done.wait()
+        err, self._error = self._error, None
+        if err is not None:
+            raise err
+
+    def close(self) -> None:
+        self._done.wait()
+        self._closing = True
+        self._go.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    def _run(self) -> None:
+        lowest_priority()
+        while True:
+            self._go.wait()
+            self._go.clear()
+            if self._closing:
+                return
+            try:
+                assert self._work is not None
+                self._work()
+            except BaseException as err:  # handed to the tick's thread by `wait`
+                self._error = err
+            finally:
+                self._done.set()
+
+
+def lowest_priority() -> None:
+    """Nice 19 for the calling thread (Linux: the nice value is per thread; elsewhere this
+    is the whole process, so it is left alone there)."""
+    if sys.platform.startswith("linux") and hasattr(os, "setpriority"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        except OSError as err:  # a sandbox may forbid it; the plan then runs at normal priority
+            log.info("planner priority unchanged: %s", err)
 
 
 class RobotError(RuntimeError):
@@ -415,8 +487,36 @@ class RobotProcess:
             preloaded = threading.Event()
             if len(mission.nrids) - 1 <= ENUMERATE_MAX:
                 preloaded.set()  # slots are assigned without scipy: nothing to preload
+
+            def after_command(out: TickOutput, t: float, report_due: bool) -> None:
+                """What follows the command: the leader's plan (its decision steers the next
+                tick), the formation state and events to publish, whose poses to hear."""
+                planned, planned_events = brain.plan()
+                formation = planned or out.formation
+                if formation is not None:
+                    payload = encode(formation)
+                    latest["formation"] = payload
+                    with self.inbox.lock:
+                        self.inbox.own_formations.append(payload)
+                    formation_pub.put(payload)
+                for kind, text in (*out.events, *planned_events):
+                    log.info("%s: %s", kind, text)
+                    events_pub.put(encode(EventMsg(t, f"robot/{me}", kind, text)))
+                # Whose poses to hear from the next tick on (after publishing: a new
+                # subscription is a round of declarations, not for the critical path).
+                gone = self._poses.want(brain.heard_poses(), time.monotonic(), self._drain)
+                if gone:
+                    with self.inbox.lock:
+                        for n in gone:
+                            self.inbox.peers.pop(n, None)
+                            self.inbox.heard.pop(n, None)
+                if report_due:
+                    self._report_rejected(events_pub, t)
+
+            planner = Planner(f"planner-{me}")
             try:
                 while not self.stop.is_set():
+                    planner.wait()  # the last tick's plan steers this one
                     try:
                         sensors = self.inbox.sensors.get(timeout=IDLE_DRAIN_S)
                     except queue.Empty:
@@ -465,30 +565,16 @@ class RobotProcess:
                     source = zenoh.SourceInfo(pose_pub_id, out.pose.seq & 0xFFFFFFFF)  # u32
                     pose_pub.put(encode(out.pose), source_info=source)
                     cmd_pub.put(encode(CmdMsg(me, out.pose.seq, sensors.tick, *out.wheels)))
-                    # The leader plans after commanding: its decision steers the next tick.
-                    planned, planned_events = brain.plan()
-                    formation = planned or out.formation
-                    if formation is not None:
-                        payload = encode(formation)
-                        latest["formation"] = payload
-                        with self.inbox.lock:
-                            self.inbox.own_formations.append(payload)
-                        formation_pub.put(payload)
-                    for kind, text in (*out.events, *planned_events):
-                        log.info("%s: %s", kind, text)
-                        events_pub.put(encode(EventMsg(sensors.t, f"robot/{me}", kind, text)))
-                    # Whose poses to hear from the next tick on (after publishing: a new
-                    # subscription is a round of declarations, not for the critical path).
-                    gone = self._poses.want(brain.heard_poses(), time.monotonic(), self._drain)
-                    if gone:
-                        with self.inbox.lock:
-                            for n in gone:
-                                self.inbox.peers.pop(n, None)
-                                self.inbox.heard.pop(n, None)
-                    if t - last_report_t >= REJECT_REPORT_S:
-                        self._report_rejected(events_pub, t)
+                    report_due = t - last_report_t >= REJECT_REPORT_S
+                    if report_due:
                         last_report_t = t
+                    work = functools.partial(after_command, out, t, report_due)
+                    if brain.plan_owed:  # the leader: at low priority (see Planner)
+                        planner.submit(work)
+                    else:
+                        work()
             finally:
+                planner.close()
                 self._report_rejected(events_pub, t, final=True)
                 token.undeclare()
                 for ent in entities:
