@@ -11,7 +11,6 @@ import base64
 import json
 import logging
 import os
-import queue
 import signal
 import threading
 import time
@@ -78,7 +77,12 @@ class WorldConfig:
 class _Inbox:
     """What the Zenoh callbacks hand to the main loop (callbacks run on Zenoh threads)."""
 
-    cmds: queue.Queue = field(default_factory=queue.Queue)
+    cmds: list[tuple[CmdMsg, float]] = field(default_factory=list)  # (command, arrival)
+    # Robots whose command for tick `awaited_tick` has not come yet: the callback that takes
+    # the last one wakes the main loop once (`cmds_ready`), not once per command.
+    awaited: set[int] = field(default_factory=set)
+    awaited_tick: int = -1
+    cmds_ready: threading.Event = field(default_factory=threading.Event)
     alive: set[int] = field(default_factory=set)
     alive_changed: threading.Event = field(default_factory=threading.Event)
     formation: FormationMsg | None = None
@@ -140,7 +144,13 @@ class WorldProcess:
         if nrid_from_key(str(sample.key_expr)) != msg.nrid or msg.nrid not in self.index:
             self.inbox.reject("cmd", DecodeError(f"cmd for nRID {msg.nrid} on {sample.key_expr}"))
             return
-        self.inbox.cmds.put((msg, time.monotonic()))
+        ib = self.inbox
+        with ib.lock:
+            ib.cmds.append((msg, time.monotonic()))
+            if msg.tick == ib.awaited_tick and msg.nrid in ib.awaited:
+                ib.awaited.discard(msg.nrid)
+                if not ib.awaited:
+                    ib.cmds_ready.set()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         nrid = nrid_from_key(str(sample.key_expr))
@@ -149,6 +159,9 @@ class WorldProcess:
         with self.inbox.lock:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self.inbox.alive.discard(nrid)
+                self.inbox.awaited.discard(nrid)
+                if not self.inbox.awaited:
+                    self.inbox.cmds_ready.set()  # a lockstep tick stops waiting for it
             else:
                 self.inbox.alive.add(nrid)
         self.inbox.alive_changed.set()
@@ -372,6 +385,8 @@ class WorldProcess:
         while not self.stop_requested.is_set():
             tick, t = self.sim.tick, self.sim.t
             live = self._live()
+            with self.inbox.lock:  # before the sensors go out: an answer may beat us back
+                self.inbox.awaited_tick, self.inbox.awaited = tick, set(live)
             self._publish.clock(ClockMsg(tick, t, dt, mode))
             for nrid in live:
                 i = self.index[nrid]
@@ -479,33 +494,36 @@ class WorldProcess:
 
         Returns when (monotonic) the last live robot answered this tick, None if one did not.
         """
+        ib = self.inbox
         waiting = set(live)
         self._answered = set()
         last = None
         while True:
+            with ib.lock:
+                arrived, ib.cmds = ib.cmds, []
+            for msg, seen in arrived:
+                if msg.tick != tick:
+                    self.stats["late_cmds"] += 1
+                    if lockstep:
+                        continue  # a late answer to an earlier tick: stale
+                last = seen
+                self.sim.set_wheels(msg.nrid, msg.w_left, msg.w_right)
+                last_cmd_wall[msg.nrid] = seen
+                waiting.discard(msg.nrid)
+                self._answered.add(msg.nrid)
+                self._note_seq(msg)
+            if lockstep:
+                with ib.lock:
+                    waiting &= ib.alive  # a robot whose token went mid-tick is not waited for
+                if not waiting:
+                    return last
             remaining = deadline - time.monotonic()
-            if lockstep and not waiting:
-                return last
             if remaining <= 0:
                 return None
-            try:
-                # Short waits: a robot whose token goes mid-tick (killed) is not waited for.
-                msg, seen = self.inbox.cmds.get(timeout=min(remaining, LOSS_POLL_S))
-            except queue.Empty:
-                if lockstep:
-                    with self.inbox.lock:
-                        waiting &= self.inbox.alive
-                continue
-            if msg.tick != tick:
-                self.stats["late_cmds"] += 1
-                if lockstep:
-                    continue  # a late answer to an earlier tick: stale
-            last = seen
-            self.sim.set_wheels(msg.nrid, msg.w_left, msg.w_right)
-            last_cmd_wall[msg.nrid] = seen
-            waiting.discard(msg.nrid)
-            self._answered.add(msg.nrid)
-            self._note_seq(msg)
+            # Woken once, by the last awaited command or a token going (in lockstep the short
+            # timeout is only a safety net; in realtime the tick ends at its deadline).
+            ib.cmds_ready.wait(min(remaining, LOSS_POLL_S) if lockstep else remaining)
+            ib.cmds_ready.clear()
 
 
 class CheckpointFile:
