@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from launcher.procs import BATCH_ENV
+
 ROOT = Path(__file__).resolve().parents[1]
 
 ROBOT = r"""
@@ -100,8 +102,9 @@ def _ticks(
         for i in range(robots):
             args[1] = str(i)
             env = dict(os.environ)
-            if robot_cpus[i] is not None:
+            if robot_cpus[i] is not None:  # as swarm up places a robot
                 env[cpus_env] = str(robot_cpus[i])
+                env[BATCH_ENV] = "1"
             procs.append(subprocess.Popen([sys.executable, "-c", ROBOT, *args], cwd=ROOT, env=env))
         try:
             if not all_up.wait(60):

@@ -119,6 +119,7 @@ def run_mission(
             [*cli, "robot", "--nrid", str(s.nrid), "--connect", endpoint, *common],
             out.parent / f"robot{s.nrid}.log",
             cpu,
+            batch=cpu is not None,
         )
     stats = {name: ProcSample() for name in procs}
     t0 = time.monotonic()

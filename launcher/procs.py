@@ -2,8 +2,10 @@
 
 On a machine with fewer cores than processes, `swarm up` pins each child (all its threads) to
 one CPU (`cpu_placement`): a process that stays on one core keeps its caches and its Zenoh
-threads next to its main thread. The child pins itself at start from `CPUS_ENV`
-(`pin_from_env`), before it has any other thread, so every thread it creates inherits it.
+threads next to its main thread. The robots also run under SCHED_BATCH (`BATCH_ENV`): woken
+by their sensors they do not preempt the world on its core, which then puts every robot's
+sensors out before any robot of its core computes. The child applies both at start
+(`pin_from_env`), before it has any other thread, so every thread it creates inherits them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
 CPUS_ENV = "SWARM_CPUS"  # comma list of CPU numbers the child pins itself to
+BATCH_ENV = "SWARM_SCHED_BATCH"  # "1": the child runs under SCHED_BATCH
 
 
 class PlacementError(ValueError):
@@ -44,10 +47,17 @@ def cpu_placement(n_robots: int, cpus: Sequence[int]) -> tuple[int | None, list[
 
 
 def pin_from_env() -> None:
-    """Pin this process to the CPUs named in SWARM_CPUS (unset or empty: leave it alone).
+    """Pin this process to the CPUs named in SWARM_CPUS (unset or empty: leave it alone), and
+    with SWARM_SCHED_BATCH=1 put it under SCHED_BATCH.
 
     Call it first thing, before any thread starts. Raises PlacementError for a bad value.
     """
+    batch = os.environ.get(BATCH_ENV, "").strip()
+    if batch not in ("", "0", "1"):
+        raise PlacementError(f"{BATCH_ENV}={batch!r}: expected 1 (or 0, or unset)")
+    if batch == "1" and hasattr(os, "SCHED_BATCH"):
+        # Any thread may lower itself to SCHED_BATCH; only this process is affected.
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     value = os.environ.get(CPUS_ENV, "").strip()
     if not value or not hasattr(os, "sched_setaffinity"):
         return
@@ -65,15 +75,22 @@ def pin_from_env() -> None:
         ) from None
 
 
-def spawn(cmd: list[str], log_path: Path | None, cpu: int | None = None) -> subprocess.Popen:
+def spawn(
+    cmd: list[str], log_path: Path | None, cpu: int | None = None, batch: bool = False
+) -> subprocess.Popen:
     """Start `cmd` in its own process group, its output to `log_path` (or nowhere).
 
-    With `cpu`, the child pins itself to that CPU (see `pin_from_env`).
+    With `cpu`, the child pins itself to that CPU; with `batch`, it runs under SCHED_BATCH
+    (see `pin_from_env`).
     """
     log = log_path.open("wb") if log_path is not None else None
     env = None
-    if cpu is not None:
-        env = {**os.environ, CPUS_ENV: str(cpu)}
+    if cpu is not None or batch:
+        env = dict(os.environ)
+        if cpu is not None:
+            env[CPUS_ENV] = str(cpu)
+        if batch:
+            env[BATCH_ENV] = "1"
     try:
         return subprocess.Popen(
             cmd,

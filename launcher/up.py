@@ -155,6 +155,7 @@ def run_up(cfg: UpConfig) -> int:
                 _swarm_cmd("robot", "--nrid", str(nrid), *robot_zenoh, *common),
                 log,
                 cpu_of.get(nrid),
+                batch=cpu_of.get(nrid) is not None,  # shares a core: yields to the world
             )
             write_pids()
 

@@ -12,7 +12,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from launcher.procs import CPUS_ENV, available_cpus, cpu_placement, end_process, spawn
+from launcher.procs import (
+    BATCH_ENV,
+    CPUS_ENV,
+    available_cpus,
+    cpu_placement,
+    end_process,
+    spawn,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 30.0
@@ -34,20 +41,24 @@ def test_placement_balances_the_processes_over_the_cpus(n_robots: int, cpus: lis
     assert max(load.values()) - min(load.values()) <= 1
 
 
-def _child_affinity(tmp_path: Path, cpu: int | None) -> str:
-    """What a child started by `spawn` reports: its main thread's CPUs and a later thread's."""
+def _child_affinity(tmp_path: Path, cpu: int | None, batch: bool = False) -> str:
+    """What a child started by `spawn` reports: its main thread's CPUs and a later thread's,
+    then whether each runs under SCHED_BATCH."""
     code = (
         "import os, threading\n"
         "from launcher.procs import pin_from_env\n"
         "pin_from_env()\n"
         "seen = []\n"
-        "t = threading.Thread(target=lambda: seen.append("
-        "sorted(os.sched_getaffinity(threading.get_native_id()))))\n"
+        "def probe():\n"
+        "    tid = threading.get_native_id()\n"
+        "    seen.append((sorted(os.sched_getaffinity(tid)), os.sched_getscheduler(tid)))\n"
+        "t = threading.Thread(target=probe)\n"
         "t.start(); t.join()\n"
-        "print(sorted(os.sched_getaffinity(0)), seen[0])\n"
+        "batch = os.sched_getscheduler(0) == os.SCHED_BATCH\n"
+        "print(sorted(os.sched_getaffinity(0)), seen[0][0], batch, seen[0][1] == os.SCHED_BATCH)\n"
     )
     log = tmp_path / "child.log"
-    proc = spawn([sys.executable, "-c", code], log, cpu)
+    proc = spawn([sys.executable, "-c", code], log, cpu, batch)
     try:
         proc.wait(TIMEOUT_S)
     finally:
@@ -58,22 +69,36 @@ def _child_affinity(tmp_path: Path, cpu: int | None) -> str:
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
 def test_a_spawned_child_and_its_threads_run_on_the_cpu_given(tmp_path: Path) -> None:
     cpu = available_cpus()[-1]
-    assert _child_affinity(tmp_path, cpu) == f"[{cpu}] [{cpu}]"
+    assert _child_affinity(tmp_path, cpu) == f"[{cpu}] [{cpu}] False False"
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="no SCHED_BATCH here")
+def test_a_robot_sharing_a_core_runs_under_sched_batch_with_all_its_threads(
+    tmp_path: Path,
+) -> None:
+    cpu = available_cpus()[-1]
+    assert _child_affinity(tmp_path, cpu, batch=True) == f"[{cpu}] [{cpu}] True True"
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
 def test_without_a_cpu_the_child_keeps_every_cpu(tmp_path: Path) -> None:
     every = list(available_cpus())
-    assert _child_affinity(tmp_path, None) == f"{every} {every}"
+    assert _child_affinity(tmp_path, None) == f"{every} {every} False False"
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
 @pytest.mark.parametrize(
-    ("value", "expected"),
-    [("zero", "expected a comma list of CPU numbers"), ("100000", "cannot run on CPUs [100000]")],
+    ("variable", "value", "expected"),
+    [
+        (CPUS_ENV, "zero", "expected a comma list of CPU numbers"),
+        (CPUS_ENV, "100000", "cannot run on CPUs [100000]"),
+        (BATCH_ENV, "yes", "expected 1 (or 0, or unset)"),
+    ],
 )
-def test_a_bad_cpu_list_is_a_usage_error_naming_the_variable(value: str, expected: str) -> None:
-    env = {**os.environ, CPUS_ENV: value}
+def test_a_bad_placement_is_a_usage_error_naming_the_variable(
+    variable: str, value: str, expected: str
+) -> None:
+    env = {**os.environ, variable: value}
     done = subprocess.run(
         [sys.executable, "-m", "launcher.cli", "robot", "--nrid", "1"],
         cwd=ROOT,
@@ -83,5 +108,5 @@ def test_a_bad_cpu_list_is_a_usage_error_naming_the_variable(value: str, expecte
         timeout=TIMEOUT_S,
     )
     assert done.returncode == 2
-    assert f"{CPUS_ENV}={value!r}" in done.stderr and expected in done.stderr
+    assert f"{variable}={value!r}" in done.stderr and expected in done.stderr
     assert "Traceback" not in done.stderr
