@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
 import math
 import sys
@@ -60,17 +59,16 @@ def _positive(value: float, flag: str, what: str) -> float:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    from sim_world.world import CHECKPOINT, ResumeError, WorldConfig, run_world
+    from sim_world.world import ResumeError, WorldConfig, read_checkpoint, run_world
 
     seed = args.seed
     if args.resume is not None:
         # The run folder says which scenario and seed; the world goes on where it stopped.
-        checkpoint = Path(args.resume) / CHECKPOINT
         try:
-            saved = json.loads(checkpoint.read_text())
+            saved = read_checkpoint(Path(args.resume))
             scenario_path, saved_seed = saved["scenario"], saved["seed"]
-        except (OSError, ValueError, KeyError, TypeError):
-            raise UsageError(f"--resume: no readable checkpoint at {checkpoint}") from None
+        except (ResumeError, KeyError, TypeError):
+            raise UsageError(f"--resume: no readable checkpoint in {args.resume}") from None
         if args.scenario is not None and args.scenario != scenario_path:
             raise UsageError("--resume: the scenario comes from the checkpoint; drop --scenario")
         args.scenario, seed, args.out = scenario_path, saved_seed, args.resume
@@ -229,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument(
         "--resume",
         metavar="RUN_DIR",
-        help="continue a run from RUN_DIR/checkpoint.json (after the world was killed)",
+        help="continue a run from the checkpoint in RUN_DIR (after the world was killed)",
     )
     world.add_argument("--out", help="run folder (default runs/<scenario>)")
     world.add_argument("--realtime", action="store_true")

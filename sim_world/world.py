@@ -11,9 +11,11 @@ import base64
 import json
 import logging
 import os
+import re
 import signal
 import threading
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -46,12 +48,11 @@ from swarm.transport import ZenohOptions, direct, open_session
 
 log = logging.getLogger("swarm.world")
 
-CHECKPOINT = "checkpoint.json"
+CHECKPOINT_SLOTS = ("checkpoint-a.json", "checkpoint-b.json")  # written in turn (CheckpointFile)
 CHECKPOINT_ARRAYS = "checkpoint-trajectory.npz"
 LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still alive
 ARRAYS_EVERY = 50  # [ticks] between saves of the per-tick history
 MAX_CHECKPOINT_EVENTS = 2000
-PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")  # a write up to this size is never split by a signal
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
 
@@ -67,7 +68,7 @@ class WorldConfig:
     cmd_timeout_s: float = 0.5  # [s] wall clock, lockstep: a late robot gets zero wheel speed
     stale_cmd_s: float = 0.5  # [s] wall clock, realtime watchdog
     startup_timeout_s: float = 30.0  # [s] wall clock to wait for the scenario's robots
-    resume: bool = False  # continue from out_dir/checkpoint.json (`swarm world --resume`)
+    resume: bool = False  # continue from the checkpoint in out_dir (`swarm world --resume`)
     record: bool = True  # write run.rrd (needs the viz extra) and the plots
     record_all_scans: bool = False  # every robot's lidar hits in the recording, not the leader's
     viewer_url: str | None = None  # also stream the recording to this rerun gRPC proxy
@@ -132,7 +133,7 @@ class WorldProcess:
         self._answered: set[int] = set()
         self._checkpoint_file: CheckpointFile | None = None
         if cfg.resume:
-            self._restore(cfg.out_dir / CHECKPOINT)
+            self._restore(cfg.out_dir)
 
     # -- Zenoh callbacks ---------------------------------------------------------------------
     def _on_cmd(self, sample: zenoh.Sample) -> None:
@@ -247,17 +248,15 @@ class WorldProcess:
             "resumed": self.resumed,
         }
         if self._checkpoint_file is None:
-            self._checkpoint_file = CheckpointFile(self.cfg.out_dir / CHECKPOINT)
+            self._checkpoint_file = CheckpointFile(self.cfg.out_dir)
         self._checkpoint_file.write(json.dumps(state, separators=(",", ":")).encode())
         if self.sim.tick % ARRAYS_EVERY == 0:
             self.recorder.save_arrays(self.cfg.out_dir / CHECKPOINT_ARRAYS)
 
-    def _restore(self, path: Path) -> None:
+    def _restore(self, run_dir: Path) -> None:
         sc = self.cfg.scenario
-        try:
-            state = json.loads(path.read_text())
-        except (OSError, ValueError) as err:
-            raise ResumeError(f"{path}: cannot read the checkpoint ({err})") from None
+        state = read_checkpoint(run_dir)
+        path = run_dir
         if state.get("schema") != 1:
             raise ResumeError(f"{path}: unknown checkpoint schema {state.get('schema')!r}")
         self.sim = WorldSim.from_state_dict(state["sim"], sc.mission.robot, sc.polygons, sc.circles)
@@ -527,39 +526,71 @@ class WorldProcess:
 
 
 class CheckpointFile:
-    """A file rewritten every tick so that a process that dies at any instant leaves the old
-    content or the new, never a mix.
+    """The world's per-tick state in a run folder, surviving a process killed at any instant.
 
-    Up to one memory page, a write is one pwrite at offset 0 into the open file, padded with
-    spaces (JSON allows them) to the file's length so that no stale tail remains: Linux does
-    not split a one-page write to a regular file on a signal, SIGKILL included. Larger, the
-    content is written aside and renamed over. The rename costs a file creation and a
-    directory update (0.2-0.6 ms a tick, measured); the in-place write about 3 us. Neither is
-    fsynced: a power loss of the host may lose it, a process crash never.
+    Two slot files (CHECKPOINT_SLOTS) are written in turn, each in place with one pwrite,
+    padded with spaces (JSON allows them) to its length so that no stale tail remains. A slot
+    is ``{"seq":N,"crc32":C,"state":STATE}``, C the CRC-32 of STATE's bytes: a write torn by a
+    kill fails the check, and the other slot still holds the state before it. No file is
+    created or renamed after the first two writes (a rename cost 0.2-0.6 ms a tick, measured),
+    whatever the state's size. Neither slot is fsynced: a power loss of the host may lose
+    them, a process crash never. `read_checkpoint` returns the newest whole state.
     """
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._fd: int | None = None
-        self._len = 0  # [bytes] of the file as last written
+    def __init__(self, run_dir: Path) -> None:
+        self.paths = tuple(run_dir / name for name in CHECKPOINT_SLOTS)
+        self._fds: list[int | None] = [None, None]
+        self._lens = [0, 0]  # [bytes] of each slot as last written
+        self._seq = 0
 
-    def write(self, data: bytes) -> None:
-        if self._fd is None:
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
-            self._len = os.fstat(self._fd).st_size
-        if max(len(data), self._len) <= PAGE_BYTES:
-            os.pwrite(self._fd, data.ljust(self._len), 0)
-            self._len = max(self._len, len(data))
-            return
-        self.close()  # the rename replaces the file this descriptor points to
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_bytes(data)
-        tmp.replace(self.path)
+    def write(self, state: bytes) -> None:
+        """Write `state` (JSON bytes of an object) to the older slot."""
+        self._seq += 1
+        slot = self._seq % 2
+        fd = self._fds[slot]
+        if fd is None:
+            fd = os.open(self.paths[slot], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._fds[slot] = fd
+        data = b'{"seq":%d,"crc32":%d,"state":%s}' % (self._seq, zlib.crc32(state), state)
+        os.pwrite(fd, data.ljust(self._lens[slot]), 0)
+        self._lens[slot] = max(self._lens[slot], len(data))
 
     def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        for i, fd in enumerate(self._fds):
+            if fd is not None:
+                os.close(fd)
+                self._fds[i] = None
+
+
+_SLOT_HEAD = re.compile(rb'\A\{"seq":(\d+),"crc32":(\d+),"state":')
+
+
+def _read_slot(path: Path) -> tuple[int, dict] | None:
+    """(sequence number, state) of one slot, None if missing, torn or not a checkpoint."""
+    try:
+        data = path.read_bytes().rstrip()
+    except OSError:
+        return None
+    head = _SLOT_HEAD.match(data)
+    if head is None or not data.endswith(b"}"):
+        return None
+    state = data[head.end() : -1]
+    if zlib.crc32(state) != int(head.group(2)):
+        return None
+    try:
+        parsed = json.loads(state)
+    except ValueError:
+        return None
+    return (int(head.group(1)), parsed) if isinstance(parsed, dict) else None
+
+
+def read_checkpoint(run_dir: Path) -> dict:
+    """The newest whole state `CheckpointFile` left in `run_dir`; ResumeError if none."""
+    slots = [s for s in (_read_slot(run_dir / name) for name in CHECKPOINT_SLOTS) if s]
+    if not slots:
+        names = " or ".join(CHECKPOINT_SLOTS)
+        raise ResumeError(f"{run_dir}: no whole checkpoint ({names})")
+    return max(slots, key=lambda s: s[0])[1]
 
 
 class ResumeError(RuntimeError):

@@ -19,6 +19,7 @@ import pytest
 
 from launcher.up import end_process, spawn
 from sim_world.scenario import load_scenario
+from sim_world.world import ResumeError, read_checkpoint
 from swarm.transport import free_tcp_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
@@ -36,8 +37,8 @@ def _wait_for(predicate, timeout_s: float, what: str) -> None:
 
 def _checkpoint_tick(run: Path) -> int:
     try:
-        return int(json.loads((run / "checkpoint.json").read_text())["sim"]["tick"])
-    except (OSError, ValueError, KeyError):
+        return int(read_checkpoint(run)["sim"]["tick"])
+    except (ResumeError, KeyError):
         return -1
 
 

@@ -142,6 +142,11 @@ CASES: list[tuple[str, list[str], str]] = [
         ["world"],
         "swarm world: --scenario: required (or --resume RUN_DIR)",
     ),
+    (
+        "world --resume without a checkpoint",
+        ["world", "--resume", "{tmp}"],
+        "swarm world: --resume: no readable checkpoint in {tmp}",
+    ),
     ("--seed x", ["up", "--seed", "x"], "swarm up: argument --seed: invalid int value: 'x'"),
     (
         "--speed abc",

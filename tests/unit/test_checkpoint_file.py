@@ -1,4 +1,4 @@
-"""The world's checkpoint file is the old state or the new one, never a mix (CheckpointFile)."""
+"""The world's checkpoint is the old state or the new one, never a mix (CheckpointFile)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_world.world import PAGE_BYTES, CheckpointFile
+from sim_world.world import CHECKPOINT_SLOTS, CheckpointFile, ResumeError, read_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,28 +24,58 @@ def _state(k: int, size: int) -> bytes:
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.integers(0, 3 * PAGE_BYTES), min_size=1, max_size=12))
-def test_the_file_always_holds_exactly_the_last_state(tmp_path_factory, sizes):
-    path = tmp_path_factory.mktemp("ck") / "checkpoint.json"
-    f = CheckpointFile(path)
+@given(st.lists(st.integers(0, 20_000), min_size=1, max_size=12))
+def test_the_newest_whole_state_is_always_the_last_written(tmp_path_factory, sizes):
+    run = tmp_path_factory.mktemp("ck")
+    f = CheckpointFile(run)
     for k, size in enumerate(sizes):
         f.write(_state(k, size))
-        assert json.loads(path.read_text()) == {"tick": k, "pad": "x" * size}
+        assert read_checkpoint(run) == {"tick": k, "pad": "x" * size}
     f.close()
-    assert json.loads(path.read_text())["tick"] == len(sizes) - 1
+    assert read_checkpoint(run)["tick"] == len(sizes) - 1
 
 
-def test_small_states_are_rewritten_in_place(tmp_path):
-    path = tmp_path / "checkpoint.json"
-    f = CheckpointFile(path)
+def test_both_slots_are_rewritten_in_place_whatever_the_size(tmp_path):
+    f = CheckpointFile(tmp_path)
     f.write(_state(0, 100))
-    inode = path.stat().st_ino
-    f.write(_state(1, 10))
-    assert path.stat().st_ino == inode  # no new file: no rename
-    f.write(_state(2, 2 * PAGE_BYTES))  # too large for one write: aside, then renamed over
-    assert path.stat().st_ino != inode
-    assert json.loads(path.read_text())["tick"] == 2
+    f.write(_state(1, 100))
+    inodes = [(tmp_path / name).stat().st_ino for name in CHECKPOINT_SLOTS]
+    for k, size in enumerate([10, 50_000, 3, 200_000], start=2):  # shrink and grow
+        f.write(_state(k, size))
+        assert read_checkpoint(tmp_path) == {"tick": k, "pad": "x" * size}
+    assert [(tmp_path / name).stat().st_ino for name in CHECKPOINT_SLOTS] == inodes
     f.close()
+    # each slot is JSON a person (or jq) can read
+    for name in CHECKPOINT_SLOTS:
+        slot = json.loads((tmp_path / name).read_text())
+        assert set(slot) == {"seq", "crc32", "state"}
+
+
+def test_a_torn_slot_falls_back_to_the_other(tmp_path):
+    def slots() -> list[bytes]:
+        return [(tmp_path / name).read_bytes() for name in CHECKPOINT_SLOTS]
+
+    f = CheckpointFile(tmp_path)
+    f.write(json.dumps({"tick": 1, "pad": "a" * 9000}).encode())
+    f.write(json.dumps({"tick": 2, "pad": "b" * 9000}).encode())
+    before = slots()
+    f.write(json.dumps({"tick": 3, "pad": "c" * 9000}).encode())  # over tick 1's slot
+    f.close()
+    after = slots()
+    torn = next(i for i in (0, 1) if after[i] != before[i])
+    # the write of tick 3 cut after its first page: new head, old tail
+    (tmp_path / CHECKPOINT_SLOTS[torn]).write_bytes(after[torn][:4096] + before[torn][4096:])
+    assert read_checkpoint(tmp_path)["tick"] == 2
+    (tmp_path / CHECKPOINT_SLOTS[torn]).write_bytes(after[torn][:100])  # cut short
+    assert read_checkpoint(tmp_path)["tick"] == 2
+
+
+def test_no_whole_slot_is_a_resume_error_naming_the_folder(tmp_path):
+    with pytest.raises(ResumeError, match=str(tmp_path)):
+        read_checkpoint(tmp_path)
+    (tmp_path / CHECKPOINT_SLOTS[0]).write_text('{"seq":1,"crc32":0,"state":{}}')
+    with pytest.raises(ResumeError, match="no whole checkpoint"):
+        read_checkpoint(tmp_path)
 
 
 WRITER = r"""
@@ -56,29 +86,29 @@ f = CheckpointFile(Path(sys.argv[1]))
 k = 0
 while True:
     k += 1
-    f.write(json.dumps({"tick": k, "pad": "x" * (k * 37 % 3000)}).encode())
+    f.write(json.dumps({"tick": k, "pad": "x" * (k * 7919 % 60000)}).encode())
 """
 
 
 @pytest.mark.timeout(120)
 def test_a_writer_killed_at_any_instant_leaves_a_whole_state(tmp_path):
-    path = tmp_path / "checkpoint.json"
     for attempt in range(10):
-        path.unlink(missing_ok=True)
-        writer = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], cwd=ROOT)
+        run = tmp_path / f"run{attempt}"
+        run.mkdir()
+        writer = subprocess.Popen([sys.executable, "-c", WRITER, str(run)], cwd=ROOT)
         try:
             deadline = time.monotonic() + 30
             while True:  # until the writer is well into its loop
                 try:
-                    if json.loads(path.read_text())["tick"] > 500 * (attempt + 1):
+                    if read_checkpoint(run)["tick"] > 200 * (attempt + 1):
                         break
-                except (OSError, ValueError, KeyError):
-                    pass  # not written yet, or read while being rewritten
+                except ResumeError:
+                    pass  # not written yet
                 assert time.monotonic() < deadline, "the writer did not get going"
                 assert writer.poll() is None, "the writer died"
             os.kill(writer.pid, signal.SIGKILL)
         finally:
             writer.kill()
             writer.wait(10)
-        state = json.loads(path.read_text())  # whole, after a SIGKILL mid-loop
-        assert len(state["pad"]) == state["tick"] * 37 % 3000
+        state = read_checkpoint(run)  # whole, after a SIGKILL mid-loop
+        assert len(state["pad"]) == state["tick"] * 7919 % 60000
