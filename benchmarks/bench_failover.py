@@ -29,6 +29,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from launcher.procs import available_cpus, cpu_placement  # noqa: E402
 from launcher.up import end_process, spawn  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import DecodeError, FormationMsg, decode  # noqa: E402
@@ -57,6 +58,7 @@ def main() -> int:
     endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--no-multicast", "--lease-ms", str(LEASE_MS)]
     cli = [sys.executable, "-m", "launcher.cli"]
+    world_cpu, robot_cpus = cpu_placement(5, available_cpus())  # as swarm up places them
     world = spawn(
         [
             *cli,
@@ -71,13 +73,17 @@ def main() -> int:
             *common,
         ],
         tmp / "world.log",
+        world_cpu,
     )
     robots = {}
 
     def start(nrid: int) -> None:
+        cpu = robot_cpus[nrid - 1]
         robots[nrid] = spawn(
             [*cli, "robot", "--nrid", str(nrid), "--connect", endpoint, *common],
             tmp / f"robot{nrid}-{time.monotonic_ns()}.log",
+            cpu,
+            batch=cpu is not None,
         )
 
     for n in range(1, 6):

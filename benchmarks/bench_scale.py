@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
+from launcher.procs import available_cpus, cpu_placement  # noqa: E402
 from launcher.up import end_process, spawn  # noqa: E402
 from swarm.formation import library_shape  # noqa: E402
 from swarm.transport import free_tcp_port  # noqa: E402
@@ -49,8 +50,10 @@ def scenario(n: int, seconds: float, tmp: Path) -> Path:
     return path
 
 
-def run(n: int, seconds: float, tmp: Path, topology: str) -> dict:
+def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    # as swarm up places them (the router, when there is one, is left to the OS)
+    world_cpu, robot_cpus = cpu_placement(n, available_cpus() if pin else ())
     common = ["--no-multicast", "--lease-ms", "1000"]
     cli = [sys.executable, "-m", "launcher.cli"]
     out = tmp / f"run-{n}-{topology}"
@@ -76,6 +79,8 @@ def run(n: int, seconds: float, tmp: Path, topology: str) -> dict:
                 "120",
             ],
             tmp / f"robot{k}.log",
+            robot_cpus[k - 1],
+            batch=robot_cpus[k - 1] is not None,
         )
         for k in range(1, n + 1)
     ]
@@ -95,6 +100,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str) -> dict:
             *common,
         ],
         tmp / f"world-{n}.log",
+        world_cpu,
     )
     everyone = [world, *robots] + ([router] if router is not None else [])
     stats = {p.pid: ProcSample() for p in everyone}
@@ -135,9 +141,18 @@ def main() -> int:
         default=["peer", "router"],
         help="peer: a full mesh on loopback (what swarm up runs); router: clients of one router",
     )
+    ap.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="let the OS place the processes (default: swarm up's one CPU per process)",
+    )
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="swarm-scale-"))
-    print(f"realtime, dt 0.1 s, {args.seconds:.0f} s simulated per run; CPU in s over the run")
+    placed = "placed by the OS" if args.no_pin else "pinned one CPU each, as swarm up does"
+    print(
+        f"realtime, dt 0.1 s, {args.seconds:.0f} s simulated per run; CPU in s over the run; "
+        f"{len(available_cpus())} CPUs, processes {placed}"
+    )
     print(
         f"{'topology':>8} | {'N':>3} | {'ticks':>5} | {'missed':>6} | {'late cmds':>9} | "
         f"{'world CPU':>9} | {'world RSS MB':>12} | {'robot CPU mean/max':>18} | "
@@ -145,7 +160,7 @@ def main() -> int:
     )
     for topology in args.topology:
         for n in args.robots:
-            r = run(n, args.seconds, tmp, topology)
+            r = run(n, args.seconds, tmp, topology, pin=not args.no_pin)
             router_cpu = "-" if r["router_cpu"] is None else f"{r['router_cpu']:.1f}"
             print(
                 f"{topology:>8} | {r['n']:>3} | {r['ticks']:>5} | {r['missed']:>6} | "
