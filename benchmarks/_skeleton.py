@@ -65,12 +65,14 @@ def skeleton_ticks(
     before = available_cpus()
     if world_cpu is not None:  # this process is the world: its Zenoh threads start below
         os.sched_setaffinity(0, {world_cpu})
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))  # for its helper threads
     try:
         sizes = (sensors_size, pose_size, cmd_size)
         return _ticks(robots, ticks, sizes, robot_cpus, CPUS_ENV)
     finally:
         if world_cpu is not None:
             os.sched_setaffinity(0, before)
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def _ticks(
@@ -94,6 +96,9 @@ def _ticks(
             all_up.set()
 
     with open_session(local_options(port, listen=True)) as s:
+        # the world's main thread back to normal, its Zenoh threads under SCHED_BATCH, as
+        # swarm up runs the world (launcher.procs); a no-op when nothing was changed
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         s.liveliness().declare_subscriber("skeleton/alive/*", direct(on_alive), history=True)
         s.declare_subscriber("skeleton/cmd/*", direct(lambda _s: answers.put(time.perf_counter())))
         pubs = [s.declare_publisher(f"skeleton/sensors/{i}") for i in range(robots)]

@@ -74,6 +74,7 @@ def main() -> int:
         ],
         tmp / "world.log",
         world_cpu,
+        batch_helpers=world_cpu is not None,
     )
     robots = {}
 

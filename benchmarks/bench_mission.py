@@ -112,6 +112,7 @@ def run_mission(
             ],
             out.parent / "world.log",
             world_cpu,
+            batch_helpers=world_cpu is not None,
         )
     }
     for s, cpu in zip(sc.mission.starts, robot_cpus, strict=True):

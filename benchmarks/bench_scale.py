@@ -101,6 +101,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
         ],
         tmp / f"world-{n}.log",
         world_cpu,
+        batch_helpers=world_cpu is not None,
     )
     everyone = [world, *robots] + ([router] if router is not None else [])
     stats = {p.pid: ProcSample() for p in everyone}

@@ -59,6 +59,7 @@ def _positive(value: float, flag: str, what: str) -> float:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
+    from launcher.procs import main_thread_back_to_normal
     from sim_world.world import ResumeError, WorldConfig, read_checkpoint, run_world
 
     seed = args.seed
@@ -95,6 +96,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         record_all_scans=args.record_all_scans,
         viewer_url=args.viewer_url,
         resume=args.resume is not None,
+        on_started=main_thread_back_to_normal,  # a no-op unless swarm up asked (launcher.procs)
     )
     try:
         return run_world(cfg)

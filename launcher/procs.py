@@ -4,8 +4,12 @@ On a machine with fewer cores than processes, `swarm up` pins each child (all it
 one CPU (`cpu_placement`): a process that stays on one core keeps its caches and its Zenoh
 threads next to its main thread. The robots also run under SCHED_BATCH (`BATCH_ENV`): woken
 by their sensors they do not preempt the world on its core, which then puts every robot's
-sensors out before any robot of its core computes. The child applies both at start
-(`pin_from_env`), before it has any other thread, so every thread it creates inherits them.
+sensors out before any robot of its core computes. The world's own helper threads (Zenoh's,
+rerun's) run under SCHED_BATCH too, its main thread not: the transmit thread then sends the
+tick's sensors when the main thread waits, instead of preempting it at every put. The child
+applies all this at start (`pin_from_env`), before it has any other thread, so every thread
+it creates inherits it; the world's main thread then takes back the normal policy
+(`main_thread_back_to_normal`) once its helper threads are up.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from pathlib import Path
 
 TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
 CPUS_ENV = "SWARM_CPUS"  # comma list of CPU numbers the child pins itself to
-BATCH_ENV = "SWARM_SCHED_BATCH"  # "1": the child runs under SCHED_BATCH
+BATCH_ENV = "SWARM_SCHED_BATCH"  # "1": the child runs under SCHED_BATCH; "helpers": its
+# helper threads only (see main_thread_back_to_normal)
 
 
 class PlacementError(ValueError):
@@ -53,9 +58,9 @@ def pin_from_env() -> None:
     Call it first thing, before any thread starts. Raises PlacementError for a bad value.
     """
     batch = os.environ.get(BATCH_ENV, "").strip()
-    if batch not in ("", "0", "1"):
-        raise PlacementError(f"{BATCH_ENV}={batch!r}: expected 1 (or 0, or unset)")
-    if batch == "1" and hasattr(os, "SCHED_BATCH"):
+    if batch not in ("", "0", "1", "helpers"):
+        raise PlacementError(f"{BATCH_ENV}={batch!r}: expected 1 or helpers (or 0, or unset)")
+    if batch in ("1", "helpers") and hasattr(os, "SCHED_BATCH"):
         # Any thread may lower itself to SCHED_BATCH; only this process is affected.
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     value = os.environ.get(CPUS_ENV, "").strip()
@@ -75,22 +80,33 @@ def pin_from_env() -> None:
         ) from None
 
 
+def main_thread_back_to_normal() -> None:
+    """With SWARM_SCHED_BATCH=helpers, put the calling (main) thread back under SCHED_OTHER:
+    the threads it started so far stay under SCHED_BATCH."""
+    if os.environ.get(BATCH_ENV, "").strip() == "helpers" and hasattr(os, "SCHED_OTHER"):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def spawn(
-    cmd: list[str], log_path: Path | None, cpu: int | None = None, batch: bool = False
+    cmd: list[str],
+    log_path: Path | None,
+    cpu: int | None = None,
+    batch: bool = False,
+    batch_helpers: bool = False,
 ) -> subprocess.Popen:
     """Start `cmd` in its own process group, its output to `log_path` (or nowhere).
 
-    With `cpu`, the child pins itself to that CPU; with `batch`, it runs under SCHED_BATCH
-    (see `pin_from_env`).
+    With `cpu`, the child pins itself to that CPU; with `batch`, it runs under SCHED_BATCH,
+    with `batch_helpers` its helper threads do (see `pin_from_env`).
     """
     log = log_path.open("wb") if log_path is not None else None
     env = None
-    if cpu is not None or batch:
+    if cpu is not None or batch or batch_helpers:
         env = dict(os.environ)
         if cpu is not None:
             env[CPUS_ENV] = str(cpu)
-        if batch:
-            env[BATCH_ENV] = "1"
+        if batch or batch_helpers:
+            env[BATCH_ENV] = "1" if batch else "helpers"
     try:
         return subprocess.Popen(
             cmd,

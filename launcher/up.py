@@ -132,7 +132,9 @@ def run_up(cfg: UpConfig) -> int:
         nrids = [s.nrid for s in sc.mission.starts]
         world_cpu, robot_cpus = cpu_placement(len(nrids), available_cpus() if cfg.pin else ())
         cpu_of = dict(zip(nrids, robot_cpus, strict=True))
-        procs["world"] = spawn(world_cmd, out / "world.log", world_cpu)
+        procs["world"] = spawn(
+            world_cmd, out / "world.log", world_cpu, batch_helpers=world_cpu is not None
+        )
 
         def write_pids() -> None:
             # Whoever supervises this launcher (a test, a CI job) can end the children by PID.

@@ -72,6 +72,8 @@ class WorldConfig:
     record: bool = True  # write run.rrd (needs the viz extra) and the plots
     record_all_scans: bool = False  # every robot's lidar hits in the recording, not the leader's
     viewer_url: str | None = None  # also stream the recording to this rerun gRPC proxy
+    # called once the Zenoh session and the recording are open (their threads started)
+    on_started: Callable[[], None] | None = None
 
 
 @dataclass
@@ -291,6 +293,8 @@ class WorldProcess:
             )
         try:
             with open_session(self.cfg.zenoh) as session:
+                if self.cfg.on_started is not None:
+                    self.cfg.on_started()
                 entities = [
                     session.declare_subscriber(self.keys.all_cmds, direct(self._on_cmd)),
                     session.liveliness().declare_subscriber(

@@ -6,6 +6,7 @@ import collections
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -92,7 +93,7 @@ def test_without_a_cpu_the_child_keeps_every_cpu(tmp_path: Path) -> None:
     [
         (CPUS_ENV, "zero", "expected a comma list of CPU numbers"),
         (CPUS_ENV, "100000", "cannot run on CPUs [100000]"),
-        (BATCH_ENV, "yes", "expected 1 (or 0, or unset)"),
+        (BATCH_ENV, "yes", "expected 1 or helpers (or 0, or unset)"),
     ],
 )
 def test_a_bad_placement_is_a_usage_error_naming_the_variable(
@@ -110,3 +111,55 @@ def test_a_bad_placement_is_a_usage_error_naming_the_variable(
     assert done.returncode == 2
     assert f"{variable}={value!r}" in done.stderr and expected in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def _policies(pid: int) -> dict[str, set[int]]:
+    """Thread name -> scheduling policies of the threads of `pid` (from /proc)."""
+    out: dict[str, set[int]] = collections.defaultdict(set)
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue  # a thread that just ended
+        fields = stat[stat.rindex(")") + 2 :].split()
+        out[name].add(int(fields[38]))  # field 41 of stat(5): policy
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="no /proc here")
+@pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="no SCHED_BATCH here")
+def test_the_world_keeps_its_main_thread_normal_and_its_zenoh_threads_batch(
+    tmp_path: Path,
+) -> None:
+    from swarm.transport import free_tcp_port, local_options, open_session
+
+    port = free_tcp_port()
+    cmd = [
+        sys.executable, "-m", "launcher.cli", "world", "--scenario", "open-field",
+        "--out", str(tmp_path / "run"), "--no-record", "--no-multicast",
+        "--listen", f"tcp/127.0.0.1:{port}", "--startup-timeout", "60",
+    ]  # fmt: skip
+    world = spawn(cmd, tmp_path / "world.log", available_cpus()[0], batch_helpers=True)
+    try:
+        # A peer links to the world, which then starts its receive and transmit threads.
+        with open_session(local_options(port, listen=False)):
+            policies = _wait_for_link_threads(world, tmp_path)
+        zenoh_threads = {n: p for n, p in policies.items() if n[:3] in ("rx-", "tx-", "acc")}
+        assert zenoh_threads and all(p == {os.SCHED_BATCH} for p in zenoh_threads.values())
+        assert os.sched_getscheduler(world.pid) == os.SCHED_OTHER  # the main thread
+    finally:
+        end_process(world)
+
+
+def _wait_for_link_threads(world: subprocess.Popen, tmp_path: Path) -> dict[str, set[int]]:
+    deadline = time.monotonic() + TIMEOUT_S
+    while True:  # until the world has linked to us and is waiting for its robots
+        policies = _policies(world.pid)
+        main = os.sched_getscheduler(world.pid)  # the main thread's policy
+        linked = all(any(n.startswith(k) for n in policies) for k in ("rx-", "tx-"))
+        if linked and main == os.SCHED_OTHER:
+            return policies
+        assert world.poll() is None, (tmp_path / "world.log").read_text()
+        assert time.monotonic() < deadline, f"the world did not get going: {dict(policies)}"
+        time.sleep(0.05)  # polling /proc
