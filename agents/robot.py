@@ -30,6 +30,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import zenoh
@@ -86,52 +87,21 @@ class Planner:
     """
 
     def __init__(self, name: str) -> None:
-        self._name = name
-        self._work: Callable[[], None] | None = None
-        self._go = threading.Event()
-        self._done = threading.Event()
-        self._done.set()
-        self._thread: threading.Thread | None = None
-        self._closing = False
-        self._error: BaseException | None = None
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix=name, initializer=lowest_priority)
+        self._pending: Future | None = None
 
     def submit(self, work: Callable[[], None]) -> None:
         """Run `work` on the planner thread; the previous work must be over (`wait`)."""
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
-            self._thread.start()
-        self._work = work
-        self._done.clear()
-        self._go.set()
+        self._pending = self._pool.submit(work)
 
     def wait(self) -> None:
-        """Until the submitted work is over; re-raises what it raised."""
-        self._done.wait()
-        err, self._error = self._error, None
-        if err is not None:
-            raise err
+        """Until the submitted work is over; re-raises what it raised (once)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def close(self) -> None:
-        self._done.wait()
-        self._closing = True
-        self._go.set()
-        if self._thread is not None:
-            self._thread.join()
-
-    def _run(self) -> None:
-        lowest_priority()
-        while True:
-            self._go.wait()
-            self._go.clear()
-            if self._closing:
-                return
-            try:
-                assert self._work is not None
-                self._work()
-            except BaseException as err:  # handed to the tick's thread by `wait`
-                self._error = err
-            finally:
-                self._done.set()
+        self._pool.shutdown(wait=True)
 
 
 def lowest_priority() -> None:

@@ -226,7 +226,7 @@ class WorldProcess:
 
     # -- checkpoint --------------------------------------------------------------------------
     def _checkpoint(self) -> None:
-        """The state after this step, never half of it (see `_write_checkpoint`).
+        """The state after this step, never half of it (see `CheckpointFile`).
 
         Written every tick, before the next sensors go out: a resumed world must continue
         from where the robots' odometry is, or their dead reckoning would be ahead of the
@@ -258,9 +258,8 @@ class WorldProcess:
     def _restore(self, run_dir: Path) -> None:
         sc = self.cfg.scenario
         state = read_checkpoint(run_dir)
-        path = run_dir
         if state.get("schema") != 1:
-            raise ResumeError(f"{path}: unknown checkpoint schema {state.get('schema')!r}")
+            raise ResumeError(f"{run_dir}: unknown checkpoint schema {state.get('schema')!r}")
         self.sim = WorldSim.from_state_dict(state["sim"], sc.mission.robot, sc.polygons, sc.circles)
         self.encoder = np.asarray(state["encoder"], dtype=np.int64).reshape(-1, 2)
         self.dead = set(state["dead"])

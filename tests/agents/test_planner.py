@@ -58,5 +58,5 @@ def test_close_ends_the_thread() -> None:
     planner = Planner("planner-test-close")
     planner.submit(lambda: None)
     planner.close()
-    assert not any(t.name == "planner-test-close" for t in threading.enumerate())
+    assert not any(t.name.startswith("planner-test-close") for t in threading.enumerate())
     Planner("never-started").close()  # nothing submitted: nothing to join
