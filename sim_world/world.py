@@ -8,6 +8,7 @@ on Ctrl-C, SIGTERM or a failure.
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import logging
 import os
@@ -134,6 +135,7 @@ class WorldProcess:
         self._seq_at_resume: dict[int, int] | None = None
         self._answered: set[int] = set()
         self._checkpoint_file: CheckpointFile | None = None
+        self._ck_cache = _CheckpointCache()
         if cfg.resume:
             self._restore(cfg.out_dir)
 
@@ -230,10 +232,12 @@ class WorldProcess:
 
         Written every tick, before the next sensors go out: a resumed world must continue
         from where the robots' odometry is, or their dead reckoning would be ahead of the
-        world by what happened since."""
+        world by what happened since. The events and the formation state are serialised once
+        each (`_CheckpointCache`): re-encoding a list of up to MAX_CHECKPOINT_EVENTS events
+        every tick made the checkpoint's cost grow with the length of the run."""
         with self.inbox.lock:
             formation = self.inbox.formation
-            events = [vars(e) for e in self.inbox.events[-MAX_CHECKPOINT_EVENTS:]]
+            events = self._ck_cache.events_json(self.inbox.events)
         state = {
             "schema": 1,
             "scenario": str(self.cfg.scenario.path),
@@ -241,17 +245,15 @@ class WorldProcess:
             "sim": self.sim.state_dict(),
             "encoder": self.encoder.tolist(),
             "dead": sorted(self.dead),
-            "formation": (
-                None if formation is None else base64.b64encode(encode(formation)).decode()
-            ),
+            "formation": self._ck_cache.formation_b64(formation),
             "recorder": self.recorder.state_dict(),
-            "events": events,
             "last_cmd_seq": {str(k): v for k, v in self.last_cmd_seq.items()},
             "resumed": self.resumed,
         }
         if self._checkpoint_file is None:
             self._checkpoint_file = CheckpointFile(self.cfg.out_dir)
-        self._checkpoint_file.write(json.dumps(state, separators=(",", ":")).encode())
+        body = json.dumps(state, separators=(",", ":")).encode()
+        self._checkpoint_file.write(body[:-1] + b',"events":' + events + b"}")
         if self.sim.tick % ARRAYS_EVERY == 0:
             self.recorder.save_arrays(self.cfg.out_dir / CHECKPOINT_ARRAYS)
 
@@ -526,6 +528,31 @@ class WorldProcess:
             # timeout is only a safety net; in realtime the tick ends at its deadline).
             ib.cmds_ready.wait(min(remaining, LOSS_POLL_S) if lockstep else remaining)
             ib.cmds_ready.clear()
+
+
+class _CheckpointCache:
+    """The checkpoint's parts that rarely change, serialised once: each event's JSON (events
+    are only appended), and the formation state's base64 (until the state changes)."""
+
+    def __init__(self) -> None:
+        self._events: list[bytes] = []  # JSON of events[i], for the events seen so far
+        self._events_of: list[EventMsg] | None = None  # the list they were taken from
+        self._formation: tuple[FormationMsg | None, str | None] = (None, None)
+
+    def events_json(self, events: list[EventMsg], keep: int = MAX_CHECKPOINT_EVENTS) -> bytes:
+        """JSON array of the last `keep` of `events`."""
+        if events is not self._events_of or len(events) < len(self._events):
+            self._events, self._events_of = [], events  # a new list (restored): start over
+        dumps = functools.partial(json.dumps, separators=(",", ":"))
+        self._events += [dumps(vars(e)).encode() for e in events[len(self._events) :]]
+        return b"[" + b",".join(self._events[-keep:]) + b"]"
+
+    def formation_b64(self, formation: FormationMsg | None) -> str | None:
+        if formation is None:
+            return None
+        if self._formation[0] is not formation:
+            self._formation = (formation, base64.b64encode(encode(formation)).decode())
+        return self._formation[1]
 
 
 class CheckpointFile:

@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_world.world import CHECKPOINT_SLOTS, CheckpointFile, ResumeError, read_checkpoint
+from sim_world.world import (
+    CHECKPOINT_SLOTS,
+    CheckpointFile,
+    ResumeError,
+    _CheckpointCache,
+    read_checkpoint,
+)
+from swarm.messages import EventMsg, FormationMsg, decode
+from tests.unit.test_messages import EXAMPLES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -112,3 +122,41 @@ def test_a_writer_killed_at_any_instant_leaves_a_whole_state(tmp_path):
             writer.wait(10)
         state = read_checkpoint(run)  # whole, after a SIGKILL mid-loop
         assert len(state["pad"]) == state["tick"] * 7919 % 60000
+
+
+_EVENTS = st.lists(
+    st.builds(
+        EventMsg,
+        st.floats(0, 1e4, allow_nan=False),
+        st.sampled_from(["world", "robot/1", "launcher"]),
+        st.sampled_from(["strategy", "collision", "rejected"]),
+        st.text(max_size=40),
+    ),
+    max_size=30,
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_EVENTS, min_size=1, max_size=6), st.integers(1, 40))
+def test_the_cached_events_are_the_last_events_as_json(batches, keep):
+    """_CheckpointCache.events_json serialises each event once, yet always equals encoding the
+    whole tail afresh, also when the list is replaced (a restore)."""
+    cache = _CheckpointCache()
+    events: list[EventMsg] = []
+    for k, batch in enumerate(batches):
+        if k == 3:
+            events = list(events[:2])  # a restored world: a new, shorter list
+        events.extend(batch)
+        got = cache.events_json(events, keep)
+        assert json.loads(got) == [vars(e) for e in events[-keep:]]
+
+
+def test_the_formation_is_encoded_again_only_when_it_changes():
+    cache = _CheckpointCache()
+    a = EXAMPLES[FormationMsg]
+    b = replace(a, epoch=2, sigma=1)
+    assert cache.formation_b64(None) is None
+    first = cache.formation_b64(a)
+    assert decode(FormationMsg, base64.b64decode(first)) == a
+    assert cache.formation_b64(a) is first
+    assert decode(FormationMsg, base64.b64decode(cache.formation_b64(b))) == b
