@@ -86,6 +86,16 @@ def robot_color(i: int) -> tuple[int, int, int]:
     return PALETTE[i % len(PALETTE)]
 
 
+def scanned_robots(
+    nrids: Sequence[int], leader: int | None, live: set[int], all_scans: bool
+) -> set[int]:
+    """The robots whose lidar hits the recording shows: the formation leader's, or every live
+    robot's with `all_scans`."""
+    if all_scans:
+        return {n for n in nrids if n in live}
+    return {leader} if leader in nrids else set()
+
+
 def rerun_available() -> bool:
     """True when rerun-sdk can be imported (the `viz` extra is installed)."""
     try:
@@ -352,10 +362,7 @@ class RunRecording:
         self, poses: np.ndarray, scans: np.ndarray, leader: int | None, live: set[int]
     ) -> None:
         rr, rec = self._rr, self.rec
-        if self.all_scans:
-            who = {n for n in self.nrids if n in live}
-        else:
-            who = {leader} if leader in self.index else set()
+        who = scanned_robots(self.nrids, leader, live, self.all_scans)
         for n in self._scanned - who:
             rec.log(f"world/lidar/{n}", rr.Clear(recursive=False))
         for n in who:

@@ -268,11 +268,13 @@ def _num(v: float) -> float | None:
 
 
 def _timing(stats: dict[str, Any]) -> dict[str, Any]:
-    """Tick round trip (sensors published -> last command in) and realtime misses."""
+    """Tick round trip (sensors published -> last command in), realtime misses, and ticks the
+    recording left out because its writer fell behind (`RecordingWorker`)."""
     rt = np.asarray(stats.get("round_trip_s", []), dtype=float) * 1e3
     out: dict[str, Any] = {
         "late_commands": int(stats.get("late_cmds", 0)),
         "missed_ticks": int(stats.get("missed_ticks", 0)),
+        "recording_dropped_ticks": int(stats.get("recording_dropped_ticks", 0)),
     }
     if len(rt):
         out["tick_round_trip_ms"] = {

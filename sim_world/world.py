@@ -26,7 +26,7 @@ import zenoh
 
 from sim_world.physics import WorldSim
 from sim_world.plots import write_plots
-from sim_world.recording import RunRecording, open_recording
+from sim_world.recording_worker import RecordingWorker
 from sim_world.report import RunRecorder
 from sim_world.scenario import Scenario
 from swarm.guard import FormationGuard
@@ -128,7 +128,7 @@ class WorldProcess:
         self.dead: set[int] = set()
         self.formation_guard = FormationGuard(sc.mission, 0)  # the world is no robot: nRID 0
         self.stats: dict = {"round_trip_s": [], "late_cmds": 0, "missed_ticks": 0}
-        self.recording: RunRecording | None = None
+        self.recording: RecordingWorker | None = None
         self.encoder = np.zeros((len(self.index), 2), dtype=np.int64)  # ticks of the last step
         self.last_cmd_seq: dict[int, int] = {}
         self.resumed: list[dict] = []
@@ -286,7 +286,7 @@ class WorldProcess:
         if self.resumed and rrd.exists():  # keep the recording of the part before the crash
             rrd.replace(self.cfg.out_dir / f"run.until-tick-{self.resumed[-1]['tick']}.rrd")
         if self.cfg.record:
-            self.recording = open_recording(
+            self.recording = RecordingWorker.start(
                 sc,
                 self.cfg.out_dir,
                 all_scans=self.cfg.record_all_scans,
@@ -321,6 +321,8 @@ class WorldProcess:
         finally:
             if self._checkpoint_file is not None:
                 self._checkpoint_file.close()
+            if self.recording is not None:
+                self.stats["recording_dropped_ticks"] = self.recording.dropped_ticks
             report = self.recorder.finish(
                 sim=self.sim,
                 outcome=outcome,
