@@ -28,8 +28,10 @@ Timelines: `tick` (sequence) and `sim_time` (seconds); rerun's own `log_time` is
 Cost: per-tick values are buffered and sent as columns (`send_columns`) every `SEND_EVERY`
 ticks (every `SEND_LIVE_EVERY` with a live viewer), styles are logged only when they change,
 and the file is written in large batches. `close` sends what is buffered, flushes and closes
-the file: the world calls it on every exit path (a SIGKILLed world loses the last batch only).
-`benchmarks/bench_recording.py` measures the cost per tick.
+the file. The world does not run this class itself: `sim_world.recording_worker` runs it in a
+helper process fed one frame per tick, off the world's critical path, and the recording is
+closed properly even when the world is killed. `benchmarks/bench_recording.py` measures the
+cost per tick.
 
 Rerun's 2D view has y pointing down. A static `Transform3D(scale=[1, -1, 1])` on `world` flips
 everything below it, so the map appears the right way up (y up) while the logged values stay
