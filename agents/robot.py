@@ -56,7 +56,7 @@ from swarm.transport import ZenohOptions, direct, open_session
 
 log = logging.getLogger("swarm.robot")
 
-MISSION_RETRY_S = 0.5  # [s] between queries while the world is not up yet
+MISSION_RETRY_S = 0.1  # [s] between queries while the world is not up yet
 RESUME_GAP_S = 0.5  # [s] wall clock without a tick: we may have been frozen or cut off
 RESUME_GRACE_S = 1.0  # [s] wall clock after such a gap in which staleness proves nothing
 FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap

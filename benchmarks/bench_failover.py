@@ -33,7 +33,12 @@ from launcher.procs import available_cpus, cpu_placement  # noqa: E402
 from launcher.up import end_process, spawn  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import DecodeError, FormationMsg, decode  # noqa: E402
-from swarm.transport import free_tcp_port, local_options, open_session  # noqa: E402
+from swarm.transport import (  # noqa: E402
+    free_tcp_port,
+    local_connect_endpoint,
+    local_options,
+    open_session,
+)
 
 LEASE_MS = 1000
 SETTLE_S = 2.0  # [s] wall clock between a robot's return and the next fault
@@ -78,10 +83,12 @@ def main() -> int:
     )
     robots = {}
 
+    robot_at = local_connect_endpoint(port)
+
     def start(nrid: int) -> None:
         cpu = robot_cpus[nrid - 1]
         robots[nrid] = spawn(
-            [*cli, "robot", "--nrid", str(nrid), "--connect", endpoint, *common],
+            [*cli, "robot", "--nrid", str(nrid), "--connect", robot_at, *common],
             tmp / f"robot{nrid}-{time.monotonic_ns()}.log",
             cpu,
             batch=cpu is not None,

@@ -27,7 +27,7 @@ from benchmarks._procs import ProcSample, sample  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement  # noqa: E402
 from launcher.up import end_process, spawn  # noqa: E402
 from swarm.formation import library_shape  # noqa: E402
-from swarm.transport import free_tcp_port  # noqa: E402
+from swarm.transport import free_tcp_port, local_connect_endpoint  # noqa: E402
 
 
 def scenario(n: int, seconds: float, tmp: Path) -> Path:
@@ -51,7 +51,8 @@ def scenario(n: int, seconds: float, tmp: Path) -> Path:
 
 
 def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     # as swarm up places them (the router, when there is one, is left to the OS)
     world_cpu, robot_cpus = cpu_placement(n, available_cpus() if pin else ())
     common = ["--no-multicast", "--lease-ms", "1000"]
@@ -73,7 +74,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
                 "--nrid",
                 str(k),
                 "--connect",
-                endpoint,
+                local_connect_endpoint(port),
                 *common,
                 "--mission-timeout",
                 "120",

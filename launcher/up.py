@@ -35,7 +35,13 @@ from sim_world.scenario import Scenario
 from swarm.keys import Keys
 from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode, encode
 from swarm.topology import supersedes
-from swarm.transport import ZenohOptions, free_tcp_port, local_options, open_session
+from swarm.transport import (
+    ZenohOptions,
+    free_tcp_port,
+    local_connect_endpoint,
+    local_options,
+    open_session,
+)
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "resume": signal.SIGCONT}
 
@@ -146,7 +152,7 @@ def run_up(cfg: UpConfig) -> int:
             if secure_run is not None:
                 robot_zenoh = ["--zenoh-config", str(secure_run.robot(nrid))]
             else:
-                robot_zenoh = ["--connect", endpoint]
+                robot_zenoh = ["--connect", local_connect_endpoint(port)]
             old = robots.get(nrid)
             if old is not None:
                 end_process(old, grace_s=1.0)  # a restart replaces the old process

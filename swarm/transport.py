@@ -267,6 +267,20 @@ def open_session(opts: ZenohOptions) -> zenoh.Session:
         ) from None
 
 
+LOCAL_CONNECT_RETRY = "retry_period_init_ms=50;retry_period_max_ms=1000"
+
+
+def local_connect_endpoint(port: int) -> str:
+    """tcp/127.0.0.1:<port> to connect to, retried every 50 ms at first (then 100, 200... up
+    to 1 s) while nothing listens there yet.
+
+    On one machine the world and the robots start together, and a robot is often ready a
+    moment before the world listens. zenoh's default retry (1 s, then 2 s, then 4 s) then kept
+    every such robot from the world, so from its mission, for a second or more.
+    """
+    return f"tcp/127.0.0.1:{int(port)}#{LOCAL_CONNECT_RETRY}"
+
+
 def local_options(
     port: int, *, listen: bool, swarm_id: str = "default", lease_ms: int = 1000
 ) -> ZenohOptions:
@@ -278,7 +292,7 @@ def local_options(
     endpoint = f"tcp/127.0.0.1:{int(port)}"
     return ZenohOptions(
         mode="peer",
-        connect=() if listen else (endpoint,),
+        connect=() if listen else (local_connect_endpoint(port),),
         listen=(endpoint,) if listen else ("tcp/127.0.0.1:0",),
         swarm_id=validate_swarm_id(swarm_id),
         lease_ms=lease_ms,

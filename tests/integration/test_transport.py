@@ -13,10 +13,12 @@ import pytest
 import zenoh
 
 from swarm.transport import (
+    LOCAL_CONNECT_RETRY,
     TransportConfigError,
     ZenohOptions,
     add_zenoh_arguments,
     free_tcp_port,
+    local_connect_endpoint,
     local_options,
     make_config,
     open_session,
@@ -139,13 +141,16 @@ def test_local_options_are_loopback_peers_without_multicast() -> None:
     world = local_options(7447, listen=True)
     robot = local_options(7447, listen=False, lease_ms=500)
     assert world.listen == ("tcp/127.0.0.1:7447",) and world.connect == ()
-    assert robot.connect == ("tcp/127.0.0.1:7447",)
+    # the world's endpoint, retried every 50 ms at first: the robots start with the world
+    assert robot.connect == (f"tcp/127.0.0.1:7447#{LOCAL_CONNECT_RETRY}",)
+    assert robot.connect == (local_connect_endpoint(7447),)
     assert robot.listen == ("tcp/127.0.0.1:0",)
     assert world.multicast is False and robot.multicast is False
     assert world.mode == robot.mode == "peer"
     assert robot.lease_ms == 500
     conf = make_config(robot)
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("connect/endpoints")) == [local_connect_endpoint(7447)]
 
 
 def test_free_tcp_port_is_a_port() -> None:
