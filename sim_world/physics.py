@@ -87,6 +87,8 @@ class WorldSim:
         self.collisions = {"robot_obstacle": 0, "robot_robot": 0}
         # bodies touching now (pairs: upper triangle); a start in contact is no new episode
         clearance = self._clearance(self.poses[:, :2])
+        # (centres, their clearance) where the last step ended: the next one starts there
+        self._last_clearance: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         centre = self._centre_distances(self.poses[:, :2])
         self._obstacle_contact = clearance <= CONTACT_TOL_M
         self._pair_contact = np.triu(centre <= 2 * self.body_radius_m + CONTACT_TOL_M, 1)
@@ -136,6 +138,15 @@ class WorldSim:
         self.alive[i] = False
 
     # ---------------------------------------------------------------- geometry
+    def _clearance_now(self) -> NDArray[np.float64]:
+        """Clearance of the bodies where they are: the one the last step ended with, unless
+        the poses changed since (the static-obstacle distance is the step's dearest query)."""
+        xy = self.poses[:, :2]
+        last = self._last_clearance
+        if last is not None and np.array_equal(last[0], xy):
+            return last[1]
+        return self._clearance(xy)
+
     def _clearance(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         """Body-edge clearance [m] to the static obstacles for centres xy (K, 2)."""
         return self.scene.signed_distance_m(xy) - self.body_radius_m
@@ -269,7 +280,7 @@ class WorldSim:
         v, om = body_from_wheels(wheel[:, 0], wheel[:, 1], p.wheel_radius_m, p.half_axle_m)
         v, om = np.asarray(v, dtype=float).reshape(n), np.asarray(om, dtype=float).reshape(n)
 
-        c0 = self._clearance(self.poses[:, :2])
+        c0 = self._clearance_now()
         frac, blocked_static = self._static_fraction(v, om, c0)
         frac, blocked_pair = self._pair_fraction(v, om, frac)
 
@@ -282,6 +293,7 @@ class WorldSim:
 
         # contacts: an episode starts when a body that was not touching touches
         clearance = self._clearance(self.poses[:, :2])
+        self._last_clearance = (self.poses[:, :2].copy(), clearance)
         centre = self._centre_distances(self.poses[:, :2])
         obstacle_now = blocked_static | (clearance <= CONTACT_TOL_M)
         touching = centre <= 2.0 * self.body_radius_m + CONTACT_TOL_M
