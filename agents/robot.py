@@ -78,30 +78,59 @@ def _preload_leading(done: threading.Event) -> None:
 
 class Planner:
     """Runs the leader's after-command work (`RobotBrain.plan` and what it publishes) on a
-    thread of its own at the lowest CPU priority.
+    thread of its own at the lowest CPU priority, raised to normal while the tick waits for it.
 
     The plan steers the next tick, not this one, so it has until the next sensors come. At
     normal priority it would share a core with the followers still computing this tick's
     commands and delay the tick's end; at nice 19 it takes the core once they are done (the
-    world then steps, so there is time). The tick's thread waits for it before its next act.
+    world then steps, so there is time). When the next sensors come before it is over, the
+    tick cannot go on without it, and at nice 19 it would wait for every follower on the core
+    to finish first: `wait(needed=True)` then gives it normal priority (where the OS lets a
+    process raise a thread's priority: root, or CAP_SYS_NICE; elsewhere it stays at 19).
     """
 
     def __init__(self, name: str) -> None:
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix=name, initializer=lowest_priority)
+        self._tid: list[int] = []  # the planner thread's native id, once it runs
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix=name, initializer=self._start_thread)
         self._pending: Future | None = None
+        self._raised = False
+        self._may_raise = sys.platform.startswith("linux") and hasattr(os, "setpriority")
+
+    def _start_thread(self) -> None:
+        self._tid.append(threading.get_native_id())
+        lowest_priority()
 
     def submit(self, work: Callable[[], None]) -> None:
         """Run `work` on the planner thread; the previous work must be over (`wait`)."""
+        if self._raised:
+            self._set_nice(LOWEST_NICE)
+            self._raised = False
         self._pending = self._pool.submit(work)
 
-    def wait(self) -> None:
-        """Until the submitted work is over; re-raises what it raised (once)."""
+    def wait(self, needed: bool = False) -> None:
+        """Until the submitted work is over; re-raises what it raised (once). `needed`: the
+        tick waits for it now, so it runs at normal priority until the next `submit`."""
         pending, self._pending = self._pending, None
-        if pending is not None:
-            pending.result()
+        if pending is None:
+            return
+        if needed and not pending.done() and self._may_raise and self._tid:
+            self._raised = self._set_nice(0)
+        pending.result()
+
+    def _set_nice(self, nice: int) -> bool:
+        try:
+            os.setpriority(os.PRIO_PROCESS, self._tid[0], nice)
+        except OSError as err:  # not allowed to raise a priority here: keep nice 19
+            log.info("planner priority unchanged: %s", err)
+            self._may_raise = False
+            return False
+        return True
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
+
+
+LOWEST_NICE = 19
 
 
 def lowest_priority() -> None:
@@ -109,7 +138,7 @@ def lowest_priority() -> None:
     is the whole process, so it is left alone there)."""
     if sys.platform.startswith("linux") and hasattr(os, "setpriority"):
         try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), LOWEST_NICE)
         except OSError as err:  # a sandbox may forbid it; the plan then runs at normal priority
             log.info("planner priority unchanged: %s", err)
 
@@ -486,12 +515,13 @@ class RobotProcess:
             planner = Planner(f"planner-{me}")
             try:
                 while not self.stop.is_set():
-                    planner.wait()  # the last tick's plan steers this one
                     try:
                         sensors = self.inbox.sensors.get(timeout=IDLE_DRAIN_S)
                     except queue.Empty:
+                        planner.wait()  # it changes the mailboxes: over before a drain
                         self._drain()
                         continue
+                    planner.wait(needed=True)  # the last tick's plan steers this one
                     while not self.inbox.sensors.empty():  # realtime: act on the newest
                         try:
                             sensors = self.inbox.sensors.get_nowait()

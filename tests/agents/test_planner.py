@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 
 import pytest
 
@@ -60,3 +61,49 @@ def test_close_ends_the_thread() -> None:
     planner.close()
     assert not any(t.name.startswith("planner-test-close") for t in threading.enumerate())
     Planner("never-started").close()  # nothing submitted: nothing to join
+
+
+def _can_raise_priority() -> bool:
+    """Whether this process may lower a thread's nice value (root or CAP_SYS_NICE)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    tid = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, 1)
+        os.setpriority(os.PRIO_PROCESS, tid, 0)
+    except OSError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _can_raise_priority(), reason="raising a priority needs root here")
+def test_a_plan_the_tick_waits_for_runs_at_normal_priority_until_the_next() -> None:
+    """wait(needed=True) on unfinished work raises it to nice 0; the next submit runs at 19."""
+    planner = Planner("planner-test-raise")
+    release = threading.Event()
+    seen: list[int] = []
+
+    def blocked_plan() -> None:
+        release.wait(timeout=10)
+        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+
+    def next_plan() -> None:
+        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+
+    try:
+        planner.submit(blocked_plan)
+        waiter = threading.Thread(target=planner.wait, kwargs={"needed": True})
+        waiter.start()
+        # the waiter raises the planner's priority before it blocks; release the plan then
+        tid = planner._tid[0]
+        deadline = time.monotonic() + 10.0
+        while os.getpriority(os.PRIO_PROCESS, tid) != 0 and time.monotonic() < deadline:
+            time.sleep(0.005)  # polling the nice value another thread sets
+        release.set()
+        waiter.join(timeout=10)
+        planner.submit(next_plan)
+        planner.wait()  # not needed: no raise
+    finally:
+        release.set()
+        planner.close()
+    assert seen == [0, 19]
