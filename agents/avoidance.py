@@ -7,6 +7,7 @@ that ends nearest the goal point while staying clear wins. Pure numpy, no I/O.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -34,26 +35,39 @@ class AvoidanceParams:
     omega_samples: int = 15
 
 
+@functools.lru_cache(maxsize=16)
+def _rollout_times(horizon_s: float, steps: int) -> NDArray[np.float64]:
+    t = np.linspace(horizon_s / steps, horizon_s, steps)[None, :]
+    t.flags.writeable = False
+    return t
+
+
 def arc_rollout(v: NDArray, w: NDArray, horizon_s: float, steps: int) -> NDArray[np.float64]:
     """Robot-frame positions (K, steps, 2) of twists (v, w) held for horizon_s (exact arcs)."""
-    t = np.linspace(horizon_s / steps, horizon_s, steps)[None, :]
+    t = _rollout_times(float(horizon_s), int(steps))
     v = v[:, None]
     w = w[:, None]
     th = w * t
     small = np.abs(w) < 1e-9
     safe_w = np.where(small, 1.0, w)
-    x = np.where(small, v * t, v * np.sin(th) / safe_w)
-    y = np.where(small, 0.0, v * (1.0 - np.cos(th)) / safe_w)
-    return np.stack([x, y], axis=-1)
+    out = np.empty((v.shape[0], t.shape[1], 2))
+    out[..., 0] = np.where(small, v * t, v * np.sin(th) / safe_w)
+    out[..., 1] = np.where(small, 0.0, v * (1.0 - np.cos(th)) / safe_w)
+    return out
 
 
-def clearance_along(paths: NDArray, points: NDArray) -> NDArray[np.float64]:
-    """Smallest distance from each rolled-out path (K, T, 2) to any obstacle point (P, 2)."""
+def clearance_along(
+    paths: NDArray, points: NDArray, points_sq: NDArray | None = None
+) -> NDArray[np.float64]:
+    """Smallest distance from each rolled-out path (K, T, 2) to any obstacle point (P, 2);
+    `points_sq` is |p|² of each point, when the caller has it already."""
     if len(points) == 0:
         return np.full(paths.shape[0], np.inf)
     q = paths.reshape(-1, 2)
+    if points_sq is None:
+        points_sq = np.einsum("pi,pi->p", points, points)
     # |q - p|^2 = |q|^2 + |p|^2 - 2 q.p: one matrix product instead of a (K, T, P, 2) array
-    d2 = np.einsum("ki,ki->k", q, q)[:, None] + np.einsum("pi,pi->p", points, points)[None, :]
+    d2 = np.einsum("ki,ki->k", q, q)[:, None] + points_sq[None, :]
     d2 -= 2.0 * (q @ points.T)
     return np.sqrt(np.maximum(d2.reshape(paths.shape[0], -1).min(axis=1), 0.0))
 
@@ -77,20 +91,21 @@ def avoid(
     need = p.body_radius_m + p.margin_m
     reach = p.v_max * p.horizon_s + need
     pts = np.asarray(obstacles_robot, dtype=float).reshape(-1, 2)
-    if len(pts):
-        pts = pts[np.einsum("pi,pi->p", pts, pts) < reach * reach]
+    sq = np.einsum("pi,pi->p", pts, pts)
+    near = sq < reach * reach
+    pts, sq = pts[near], sq[near]
     if len(pts) == 0:
         return cmd, False
     nominal = arc_rollout(np.array([cmd.v]), np.array([cmd.omega]), p.horizon_s, p.steps)
-    now_clear = float(np.sqrt(np.min(np.einsum("pi,pi->p", pts, pts))))
     # The command is taken as it is only with some room to spare: a command that grazes the
     # limit would flip-flop with the detour chosen next tick (a livelock beside a neighbour).
-    if clearance_along(nominal, pts)[0] >= need + ACCEPT_MARGIN_M:
+    if clearance_along(nominal, pts, sq)[0] >= need + ACCEPT_MARGIN_M:
         return cmd, False
+    now_clear = float(np.sqrt(sq.min()))
     vs = np.repeat(_V_FRACTIONS * max(cmd.v, 0.3 * p.v_max), p.omega_samples)
     ws = np.tile(np.linspace(-p.w_max, p.w_max, p.omega_samples), len(_V_FRACTIONS))
     paths = arc_rollout(vs, ws, p.horizon_s, p.steps)
-    clear = clearance_along(paths, pts)
+    clear = clearance_along(paths, pts, sq)
     # Already closer than `need` (squeezed): accept a candidate that gets at most a little
     # closer (sliding along the obstacle), never below a hard floor beside the body.
     floor = p.body_radius_m + HARD_MARGIN_M
