@@ -232,6 +232,8 @@ class LidarScene:
         bodies_r: ArrayLike | float,
         self_index: ArrayLike,
         rng: np.random.Generator | None,
+        *,
+        maybe_inside: ArrayLike | None = None,
     ) -> NDArray[np.float64]:
         """Ranges [m] (N, spec.beams) of lidars at `origins` (N, 2) with `headings` (N,) [rad].
 
@@ -239,6 +241,8 @@ class LidarScene:
         `bodies_r` (scalar or (M,)); caster n ignores body self_index[n] (-1: none). A beam
         that hits nothing within spec.range_m reads spec.range_m. Gaussian noise of std
         spec.noise_m is added to hits only when `rng` is given, then clipped to [0, range_m].
+        `maybe_inside` (N,) bool, when the caller knows it: True for at least every origin
+        inside (or on) an obstacle (a superset does not change the ranges, only the work).
         """
         o = np.asarray(origins, dtype=float).reshape(-1, 2)
         h = np.asarray(headings, dtype=float).reshape(-1)
@@ -258,7 +262,12 @@ class LidarScene:
         seg_grid, circ_grid = self._grids_for(range_m)
 
         if len(self.segments):
-            self._cast_segments(o, h, seg_grid, range_m, a0, step, beams, dir_x, dir_y, out)
+            inside = (
+                self.inside(o)
+                if maybe_inside is None
+                else np.asarray(maybe_inside, dtype=bool).reshape(n_cast)
+            )
+            self._cast_segments(o, h, seg_grid, range_m, a0, step, beams, dir_x, dir_y, out, inside)
 
         # static circles and robot bodies share the disc kernel
         disc_n, disc_c = [], []
@@ -314,6 +323,7 @@ class LidarScene:
         dir_x: NDArray[np.float64],
         dir_y: NDArray[np.float64],
         out: NDArray[np.float64],
+        inside: NDArray[np.bool_],
     ) -> None:
         cand = _grid_candidates(grid, o, self.cell_m)  # (N, K)
         seg = self.segments[np.maximum(cand, 0)]  # (N, K, 4)
@@ -325,7 +335,7 @@ class LidarScene:
         u = np.minimum(np.maximum(-(wx * ex + wy * ey) / (ex * ex + ey * ey), 0.0), 1.0)
         dist = np.hypot(wx + u * ex, wy + u * ey)
         keep = (cand >= 0) & (dist <= range_m)
-        inside = self.inside(o)
+        # Edges facing away are hidden behind the facing ones, unless the origin is inside.
         keep &= (cwe < 0.0) | inside[:, None]
         rows, cols = np.nonzero(keep)
         if len(rows) == 0:

@@ -8,6 +8,7 @@ actually executed; every robot then gets a lidar scan from its new pose.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -234,7 +235,7 @@ class WorldSim:
         allr = np.arange(n)
         for rnd in range(_PAIR_ROUNDS + n + 1):
             xy = self._xy_at(allr, frac, v, om)
-            conflict = np.triu(self._centre_distances(xy) < allowed, 1)
+            conflict = (self._centre_distances(xy) < allowed) & _upper(n)
             a, b = np.nonzero(conflict)
             if len(a) == 0:
                 break
@@ -270,6 +271,7 @@ class WorldSim:
             self.body_radius_m,
             np.arange(n),
             self.rng,
+            maybe_inside=self._clearance_now() <= -self.body_radius_m,
         )
 
     def step(self) -> StepResult:
@@ -297,7 +299,7 @@ class WorldSim:
         centre = self._centre_distances(self.poses[:, :2])
         obstacle_now = blocked_static | (clearance <= CONTACT_TOL_M)
         touching = centre <= 2.0 * self.body_radius_m + CONTACT_TOL_M
-        pair_now = np.triu(blocked_pair | touching, 1)
+        pair_now = (blocked_pair | touching) & _upper(n)
         new_obs = np.flatnonzero(obstacle_now & ~self._obstacle_contact)
         new_a, new_b = np.nonzero(pair_now & ~self._pair_contact)
         self._obstacle_contact = obstacle_now
@@ -391,11 +393,19 @@ class WorldSim:
         return sim
 
 
+@functools.lru_cache(maxsize=8)
+def _upper(n: int) -> NDArray[np.bool_]:
+    """(n, n) mask of the pairs i < j (read-only, shared: built once per team size)."""
+    mask = np.triu(np.ones((n, n), dtype=bool), 1)
+    mask.flags.writeable = False
+    return mask
+
+
 def _min_upper(d: NDArray[np.float64]) -> float:
     n = len(d)
     if n < 2:
         return math.inf
-    return float(d[np.triu_indices(n, 1)].min())
+    return float(d[_upper(n)].min())
 
 
 def _finite_or_none(x: float) -> float | None:

@@ -221,6 +221,28 @@ def test_many_casters_match_one_by_one_and_chunking_changes_nothing(monkeypatch)
         np.testing.assert_allclose(together[i], alone, atol=1e-12)
 
 
+@settings(max_examples=100, deadline=None)
+@given(
+    rects=st.lists(rect, min_size=1, max_size=4),
+    walls=st.lists(wall, max_size=3),
+    origins=st.lists(st.tuples(coord, coord), min_size=1, max_size=6),
+    flags=st.lists(st.booleans(), min_size=6, max_size=6),
+)
+def test_a_superset_of_the_origins_inside_changes_no_range(rects, walls, origins, flags):
+    """`maybe_inside` only saves work: any superset of the truly inside origins (WorldSim
+    passes its clearance test) gives the ranges `cast` finds by itself."""
+    scene = LidarScene(rects + walls, [], cell_m=1.5)
+    o = np.array(origins, dtype=float)
+    h = np.linspace(-3.0, 3.0, len(o))
+    spec = LidarSpec(beams=72, range_m=8.0)
+    me = np.full(len(o), -1)
+    truth = scene.inside(o)
+    hint = truth | np.array(flags[: len(o)])
+    plain = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None)
+    hinted = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None, maybe_inside=hint)
+    np.testing.assert_array_equal(plain, hinted)
+
+
 def test_bad_geometry_is_rejected_with_the_field_named():
     with pytest.raises(ValueError, match=r"circles\[1\]"):
         LidarScene([], [(0, 0, 1), (0, 0, -1)])
