@@ -83,7 +83,7 @@ class RunRecorder:
         self._blocked_reason = state["blocked_reason"]
 
     def _history(self) -> dict[str, np.ndarray]:
-        """The per-tick history as arrays (trajectory.npz, and the checkpoint's copy of it)."""
+        """The per-tick history as arrays (trajectory.npz)."""
         return {
             "t": np.asarray(self.times),
             "poses": np.asarray(self.poses),
@@ -93,25 +93,36 @@ class RunRecorder:
             "rho": np.asarray(self.rhos, dtype=float),
         }
 
-    def save_arrays(self, path: Path) -> None:
-        """The per-tick history so far (atomic: written aside, then renamed)."""
-        if not self.times:
-            return
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **self._history())
-        tmp.replace(path)
+    @property
+    def row_width(self) -> int:
+        """Floats per tick in `history_rows`: t, poses (3 N), alive (N), error (N), σ, ρ."""
+        return 3 + 5 * len(self.index)
 
-    def load_arrays(self, path: Path, up_to_t: float) -> None:
-        if not path.exists():
-            return
-        with np.load(path) as z:
-            keep = z["t"] <= up_to_t + 1e-9
-            self.times = list(z["t"][keep])
-            self.poses = list(z["poses"][keep])
-            self.alive_hist = list(z["alive"][keep])
-            self.errors = list(z["error"][keep])
-            self.sigmas = [int(v) for v in z["sigma"][keep]]
-            self.rhos = [float(v) for v in z["rho"][keep]]
+    def history_rows(self, start: int) -> np.ndarray:
+        """The per-tick history from tick row `start` on, one float64 row per tick (the
+        checkpoint appends them to a file as the run goes: `sim_world.world.HistoryLog`)."""
+        k = len(self.times) - start
+        if k <= 0:
+            return np.empty((0, self.row_width))
+        n = len(self.index)
+        rows = np.empty((k, self.row_width))
+        rows[:, 0] = self.times[start:]
+        rows[:, 1 : 1 + 3 * n] = np.reshape(self.poses[start:], (k, 3 * n))
+        rows[:, 1 + 3 * n : 1 + 4 * n] = self.alive_hist[start:]
+        rows[:, 1 + 4 * n : 1 + 5 * n] = self.errors[start:]
+        rows[:, -2] = self.sigmas[start:]
+        rows[:, -1] = self.rhos[start:]
+        return rows
+
+    def restore_history(self, rows: np.ndarray) -> None:
+        """The inverse of `history_rows(0)`."""
+        n = len(self.index)
+        self.times = [float(v) for v in rows[:, 0]]
+        self.poses = list(rows[:, 1 : 1 + 3 * n].reshape(-1, n, 3))
+        self.alive_hist = list(rows[:, 1 + 3 * n : 1 + 4 * n] > 0.5)
+        self.errors = list(rows[:, 1 + 4 * n : 1 + 5 * n])
+        self.sigmas = [int(v) for v in rows[:, -2]]
+        self.rhos = [float(v) for v in rows[:, -1]]
 
     def tick(self, sim: WorldSim, formation: FormationMsg | None, live: set[int]) -> None:
         self.ticks = sim.tick

@@ -14,6 +14,7 @@ import logging
 import os
 import re
 import signal
+import struct
 import threading
 import time
 import zlib
@@ -50,9 +51,8 @@ from swarm.transport import ZenohOptions, direct, open_session
 log = logging.getLogger("swarm.world")
 
 CHECKPOINT_SLOTS = ("checkpoint-a.json", "checkpoint-b.json")  # written in turn (CheckpointFile)
-CHECKPOINT_ARRAYS = "checkpoint-trajectory.npz"
+CHECKPOINT_HISTORY = "checkpoint-history.f64"  # the per-tick history, appended (HistoryLog)
 LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still alive
-ARRAYS_EVERY = 50  # [ticks] between saves of the per-tick history
 MAX_CHECKPOINT_EVENTS = 2000
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
@@ -136,6 +136,7 @@ class WorldProcess:
         self._answered: set[int] = set()
         self._checkpoint_file: CheckpointFile | None = None
         self._ck_cache = _CheckpointCache()
+        self._history_log: HistoryLog | None = None
         if cfg.resume:
             self._restore(cfg.out_dir)
 
@@ -254,8 +255,9 @@ class WorldProcess:
             self._checkpoint_file = CheckpointFile(self.cfg.out_dir)
         body = json.dumps(state, separators=(",", ":")).encode()
         self._checkpoint_file.write(body[:-1] + b',"events":' + events + b"}")
-        if self.sim.tick % ARRAYS_EVERY == 0:
-            self.recorder.save_arrays(self.cfg.out_dir / CHECKPOINT_ARRAYS)
+        if self._history_log is None:
+            self._history_log = HistoryLog(self.cfg.out_dir / CHECKPOINT_HISTORY)
+        self._history_log.append(self.recorder)
 
     def _restore(self, run_dir: Path) -> None:
         sc = self.cfg.scenario
@@ -269,7 +271,13 @@ class WorldProcess:
             f = decode(FormationMsg, base64.b64decode(state["formation"]))
             self.inbox.formation = f
         self.recorder.load_state(state["recorder"])
-        self.recorder.load_arrays(self.cfg.out_dir / CHECKPOINT_ARRAYS, self.sim.t)
+        rows = read_history(
+            self.cfg.out_dir / CHECKPOINT_HISTORY, self.recorder.row_width, self.sim.t
+        )
+        self.recorder.restore_history(rows)
+        # what the dead world appended after its last checkpoint goes: we step it again
+        self._history_log = HistoryLog(self.cfg.out_dir / CHECKPOINT_HISTORY, keep_rows=len(rows))
+        self._history_log.written = len(rows)
         self.inbox.events = [EventMsg(**e) for e in state["events"]]
         self.last_cmd_seq = {int(k): v for k, v in state["last_cmd_seq"].items()}
         self._seq_at_resume = dict(self.last_cmd_seq)
@@ -321,6 +329,8 @@ class WorldProcess:
         finally:
             if self._checkpoint_file is not None:
                 self._checkpoint_file.close()
+            if self._history_log is not None:
+                self._history_log.close()
             if self.recording is not None:
                 self.stats["recording_dropped_ticks"] = self.recording.dropped_ticks
             report = self.recorder.finish(
@@ -592,6 +602,68 @@ class CheckpointFile:
             if fd is not None:
                 os.close(fd)
                 self._fds[i] = None
+
+
+class HistoryLog:
+    """The per-tick history the report is made of, appended to a file tick by tick: the
+    checkpoint's copy of it, for `swarm world --resume`.
+
+    A header (HISTORY_MAGIC and the row width), then one row of float64 per tick
+    (`RunRecorder.history_rows`). Each tick appends its row with one write, where a whole
+    history rewritten every 50 ticks (an npz) cost more the longer the run, and lost up to 49
+    ticks on a resume. A row torn by a kill is ignored by `read_history`.
+    """
+
+    def __init__(self, path: Path, keep_rows: int | None = None) -> None:
+        self.path = path
+        self.written = 0  # rows of the recorder already in the file
+        self._fd: int | None = None
+        self._keep_rows = keep_rows  # on a resume: truncate the file to this many rows first
+
+    def append(self, recorder: RunRecorder) -> None:
+        rows = recorder.history_rows(self.written)
+        if self._fd is None:
+            self._open(recorder.row_width)
+        if len(rows):
+            os.write(self._fd, rows.astype("<f8").tobytes())  # type: ignore[arg-type]
+            self.written += len(rows)
+
+    def _open(self, width: int) -> None:
+        header = HISTORY_MAGIC + struct.pack("<q", width)
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
+        if self._keep_rows is None:
+            os.ftruncate(fd, 0)
+            os.write(fd, header)
+        else:
+            os.ftruncate(fd, len(header) + self._keep_rows * width * 8)
+        os.lseek(fd, 0, os.SEEK_END)
+        self._fd = fd
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+HISTORY_MAGIC = b"swarm-history-1\n"
+
+
+def read_history(path: Path, width: int, up_to_t: float) -> np.ndarray:
+    """The rows of a HistoryLog file up to simulated time `up_to_t` (none if no such file)."""
+    empty = np.empty((0, width))
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return empty
+    head = len(HISTORY_MAGIC) + 8
+    if len(data) < head or not data.startswith(HISTORY_MAGIC):
+        return empty
+    (stored,) = struct.unpack("<q", data[len(HISTORY_MAGIC) : head])
+    if stored != width:
+        raise ResumeError(f"{path}: history rows of {stored} values, expected {width}")
+    whole = (len(data) - head) // (8 * width)  # a torn last row is left out
+    rows = np.frombuffer(data, dtype="<f8", count=whole * width, offset=head).reshape(-1, width)
+    return rows[rows[:, 0] <= up_to_t + 1e-9].copy()
 
 
 _SLOT_HEAD = re.compile(rb'\A\{"seq":(\d+),"crc32":(\d+),"state":')

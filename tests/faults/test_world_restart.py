@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from launcher.up import end_process, spawn
@@ -93,3 +94,8 @@ def test_world_restart_resumes_from_checkpoint_and_mission_continues(tmp_path):
     assert any(e["kind"] == "resumed" for e in events)
     # The report covers the whole mission: modes seen before the crash are still there.
     assert report["modes"][0]["t"] < died_at * sc.mission.dt_s
+    # ... and so does the trajectory: one row per tick, none lost or doubled by the crash
+    with np.load(run / "trajectory.npz") as z:
+        t = z["t"]
+    assert len(t) == report["ticks"]
+    np.testing.assert_allclose(np.diff(t), sc.mission.dt_s, rtol=1e-6)

@@ -19,9 +19,11 @@ from hypothesis import strategies as st
 from sim_world.world import (
     CHECKPOINT_SLOTS,
     CheckpointFile,
+    HistoryLog,
     ResumeError,
     _CheckpointCache,
     read_checkpoint,
+    read_history,
 )
 from swarm.messages import EventMsg, FormationMsg, decode
 from tests.unit.test_messages import EXAMPLES
@@ -160,3 +162,75 @@ def test_the_formation_is_encoded_again_only_when_it_changes():
     assert decode(FormationMsg, base64.b64decode(first)) == a
     assert cache.formation_b64(a) is first
     assert decode(FormationMsg, base64.b64decode(cache.formation_b64(b))) == b
+
+
+def _recorder_with_ticks(ticks: int):
+    import numpy as np
+
+    from sim_world.physics import WorldSim
+    from sim_world.report import RunRecorder
+    from sim_world.scenario import load_scenario
+
+    sc = load_scenario("open-field")
+    m = sc.mission
+    starts = np.array([[s.x, s.y, s.theta] for s in m.starts])
+    sim = WorldSim(
+        m.robot, list(m.nrids), starts, sc.polygons, sc.circles, m.dt_s, np.random.default_rng(0)
+    )
+    for n in m.nrids:
+        sim.set_wheels(n, 1.0, 1.5)
+    recorder = RunRecorder(sc, Path("unused"))
+    steps = []
+
+    def step(k: int) -> None:
+        for _ in range(k):
+            sim.step()
+            recorder.tick(sim, None, set(m.nrids) - {3})
+            steps.append(sim.t)
+
+    step(ticks)
+    return recorder, step, steps
+
+
+def test_the_history_is_appended_tick_by_tick_and_read_back_whole(tmp_path):
+    import numpy as np
+
+    recorder, step, times = _recorder_with_ticks(7)
+    log = HistoryLog(tmp_path / "h.f64")
+    log.append(recorder)
+    step(5)
+    log.append(recorder)
+    log.append(recorder)  # nothing new: nothing written
+    log.close()
+    rows = read_history(tmp_path / "h.f64", recorder.row_width, times[-1])
+    np.testing.assert_array_equal(rows, recorder.history_rows(0))
+    again, _, _ = _recorder_with_ticks(0)
+    again.restore_history(rows)
+    np.testing.assert_array_equal(again.history_rows(0), rows)
+    assert again.sigmas == recorder.sigmas and again.times == recorder.times
+    np.testing.assert_array_equal(np.array(again.alive_hist), np.array(recorder.alive_hist))
+    # up to a time: the rows after it are left out
+    assert len(read_history(tmp_path / "h.f64", recorder.row_width, times[3])) == 4
+
+
+def test_a_torn_row_is_ignored_and_a_resume_truncates_what_came_after(tmp_path):
+    recorder, _, times = _recorder_with_ticks(6)
+    path = tmp_path / "h.f64"
+    log = HistoryLog(path)
+    log.append(recorder)
+    log.close()
+    with open(path, "ab") as f:
+        f.write(b"\x01" * 13)  # a row torn by a kill
+    assert len(read_history(path, recorder.row_width, 1e9)) == 6
+    # a world resumed at the 4th tick keeps 4 rows and appends after them
+    kept = read_history(path, recorder.row_width, times[3])
+    resumed = HistoryLog(path, keep_rows=len(kept))
+    resumed.written = len(kept)
+    shorter, step2, _ = _recorder_with_ticks(0)
+    shorter.restore_history(kept)
+    step2(2)
+    resumed.append(shorter)
+    resumed.close()
+    assert len(read_history(path, recorder.row_width, 1e9)) == 6
+    with pytest.raises(ResumeError, match="history rows of"):
+        read_history(path, recorder.row_width + 5, 1e9)
