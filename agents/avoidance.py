@@ -56,6 +56,21 @@ def arc_rollout(v: NDArray, w: NDArray, horizon_s: float, steps: int) -> NDArray
     return out
 
 
+def _one_arc(v: float, w: float, horizon_s: float, steps: int) -> NDArray[np.float64]:
+    """`arc_rollout` of the single twist (v, w), (1, steps, 2), with fewer array operations:
+    the per-tick path checks the command itself first."""
+    t = _rollout_times(float(horizon_s), int(steps))[0]
+    out = np.empty((1, t.shape[0], 2))
+    if abs(w) < 1e-9:
+        out[0, :, 0] = v * t
+        out[0, :, 1] = 0.0
+    else:
+        th = w * t
+        out[0, :, 0] = v * np.sin(th) / w
+        out[0, :, 1] = v * (1.0 - np.cos(th)) / w
+    return out
+
+
 def clearance_along(
     paths: NDArray, points: NDArray, points_sq: NDArray | None = None
 ) -> NDArray[np.float64]:
@@ -96,7 +111,7 @@ def avoid(
     pts, sq = pts[near], sq[near]
     if len(pts) == 0:
         return cmd, False
-    nominal = arc_rollout(np.array([cmd.v]), np.array([cmd.omega]), p.horizon_s, p.steps)
+    nominal = _one_arc(float(cmd.v), float(cmd.omega), p.horizon_s, p.steps)
     # The command is taken as it is only with some room to spare: a command that grazes the
     # limit would flip-flop with the detour chosen next tick (a livelock beside a neighbour).
     if clearance_along(nominal, pts, sq)[0] >= need + ACCEPT_MARGIN_M:

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.avoidance import AvoidanceParams, arc_rollout, avoid, clearance_along
+from agents.avoidance import AvoidanceParams, _one_arc, arc_rollout, avoid, clearance_along
 from swarm.kinematics import Twist
 
 PARAMS = AvoidanceParams(body_radius_m=0.2, margin_m=0.2, v_max=0.5, w_max=2.0)
@@ -39,3 +39,17 @@ def test_avoid_keeps_a_clear_command_and_turns_away_from_a_wall_ahead():
     # whatever it chose keeps the body clear of the wall over the horizon
     path = arc_rollout(np.array([safe.v]), np.array([safe.omega]), 1.5, 8)
     assert clearance_along(path, wall)[0] >= PARAMS.body_radius_m
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    v=st.floats(-2.0, 2.0),
+    w=st.one_of(st.floats(-3.0, 3.0), st.floats(-1e-8, 1e-8), st.just(0.0)),
+    horizon=st.floats(0.1, 3.0),
+    steps=st.integers(1, 12),
+)
+def test_the_single_arc_of_the_fast_path_is_the_general_rollout(v, w, horizon, steps):
+    """The per-tick check of the command rolls it out with `_one_arc`: bit for bit the
+    positions `arc_rollout` gives for that twist, straight lines (w ~ 0) included."""
+    general = arc_rollout(np.array([v]), np.array([w]), horizon, steps)
+    np.testing.assert_array_equal(_one_arc(v, w, horizon, steps), general)
