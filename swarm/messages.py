@@ -307,46 +307,43 @@ def _as_ranges(v: Any, where: str) -> NDArray[np.float32]:
 
 
 def _dec_pose(m: dict) -> PoseMsg:
-    w = "PoseMsg"
     g = m.get
     return PoseMsg(
-        nrid=_as_nrid(g("nrid", _MISSING), f"{w}.nrid"),
-        seq=_as_int(g("seq", _MISSING), f"{w}.seq", 0, INT_MAX),
-        t=_as_real(g("t", _MISSING), f"{w}.t"),
-        x=_as_real(g("x", _MISSING), f"{w}.x"),
-        y=_as_real(g("y", _MISSING), f"{w}.y"),
-        theta=_as_real(g("theta", _MISSING), f"{w}.theta"),
-        v=_as_real(g("vel", _MISSING), f"{w}.v (wire key 'vel')"),
-        omega=_as_real(g("omega", _MISSING), f"{w}.omega"),
-        role=_as_str(g("role", _MISSING), f"{w}.role", MAX_NAME, ROLES),
-        leader=_as_int(g("leader", _MISSING), f"{w}.leader", 0, NRID_MAX),
-        epoch=_as_int(g("epoch", _MISSING), f"{w}.epoch", 0, INT_MAX),
-        error=_as_real(g("error", _MISSING), f"{w}.error", 0.0),
+        nrid=_as_nrid(g("nrid", _MISSING), "PoseMsg.nrid"),
+        seq=_as_int(g("seq", _MISSING), "PoseMsg.seq", 0, INT_MAX),
+        t=_as_real(g("t", _MISSING), "PoseMsg.t"),
+        x=_as_real(g("x", _MISSING), "PoseMsg.x"),
+        y=_as_real(g("y", _MISSING), "PoseMsg.y"),
+        theta=_as_real(g("theta", _MISSING), "PoseMsg.theta"),
+        v=_as_real(g("vel", _MISSING), "PoseMsg.v (wire key 'vel')"),
+        omega=_as_real(g("omega", _MISSING), "PoseMsg.omega"),
+        role=_as_str(g("role", _MISSING), "PoseMsg.role", MAX_NAME, ROLES),
+        leader=_as_int(g("leader", _MISSING), "PoseMsg.leader", 0, NRID_MAX),
+        epoch=_as_int(g("epoch", _MISSING), "PoseMsg.epoch", 0, INT_MAX),
+        error=_as_real(g("error", _MISSING), "PoseMsg.error", 0.0),
     )
 
 
 def _dec_cmd(m: dict) -> CmdMsg:
-    w = "CmdMsg"
     g = m.get
     return CmdMsg(
-        nrid=_as_nrid(g("nrid", _MISSING), f"{w}.nrid"),
-        seq=_as_int(g("seq", _MISSING), f"{w}.seq", 0, INT_MAX),
-        tick=_as_int(g("tick", _MISSING), f"{w}.tick", 0, INT_MAX),
-        w_left=_as_real(g("w_left", _MISSING), f"{w}.w_left"),
-        w_right=_as_real(g("w_right", _MISSING), f"{w}.w_right"),
+        nrid=_as_nrid(g("nrid", _MISSING), "CmdMsg.nrid"),
+        seq=_as_int(g("seq", _MISSING), "CmdMsg.seq", 0, INT_MAX),
+        tick=_as_int(g("tick", _MISSING), "CmdMsg.tick", 0, INT_MAX),
+        w_left=_as_real(g("w_left", _MISSING), "CmdMsg.w_left"),
+        w_right=_as_real(g("w_right", _MISSING), "CmdMsg.w_right"),
     )
 
 
 def _dec_sensors(m: dict) -> SensorsMsg:
-    w = "SensorsMsg"
     g = m.get
     return SensorsMsg(
-        nrid=_as_nrid(g("nrid", _MISSING), f"{w}.nrid"),
-        tick=_as_int(g("tick", _MISSING), f"{w}.tick", 0, INT_MAX),
-        t=_as_real(g("t", _MISSING), f"{w}.t"),
-        ticks_left=_as_int(g("ticks_left", _MISSING), f"{w}.ticks_left", INT_MIN, INT_MAX),
-        ticks_right=_as_int(g("ticks_right", _MISSING), f"{w}.ticks_right", INT_MIN, INT_MAX),
-        ranges=_as_ranges(g("ranges", _MISSING), f"{w}.ranges"),
+        nrid=_as_nrid(g("nrid", _MISSING), "SensorsMsg.nrid"),
+        tick=_as_int(g("tick", _MISSING), "SensorsMsg.tick", 0, INT_MAX),
+        t=_as_real(g("t", _MISSING), "SensorsMsg.t"),
+        ticks_left=_as_int(g("ticks_left", _MISSING), "SensorsMsg.ticks_left", INT_MIN, INT_MAX),
+        ticks_right=_as_int(g("ticks_right", _MISSING), "SensorsMsg.ticks_right", INT_MIN, INT_MAX),
+        ranges=_as_ranges(g("ranges", _MISSING), "SensorsMsg.ranges"),
     )
 
 
