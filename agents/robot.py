@@ -62,6 +62,7 @@ RESUME_GRACE_S = 1.0  # [s] wall clock after such a gap in which staleness prove
 FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
 PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
 IDLE_DRAIN_S = 0.05  # [s] while no sensors come, the mailboxes are still emptied this often
+SENSORS_QUEUE = 64  # sensor messages waiting for the tick's thread; beyond, they are dropped
 MAILBOX = 1024  # samples a mailbox holds between two drains; beyond, the oldest are dropped
 POSE_KEEP_S = 5.0  # [s] wall clock a pose subscription outlives the need for it
 REJECT_REPORT_S = 2.0  # [s] simulated, at most this often: the rejected counters as an event
@@ -149,7 +150,8 @@ class RobotError(RuntimeError):
 
 @dataclass
 class _Inbox:
-    sensors: queue.Queue = field(default_factory=lambda: queue.Queue(maxsize=64))
+    # C-implemented, no Condition to take at each put and get: the tick's own hand-off
+    sensors: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
     peers: dict[int, PoseMsg] = field(default_factory=dict)
     heard: dict[int, float] = field(default_factory=dict)  # wall clock of the newest pose
     alive: set[int] = field(default_factory=set)
@@ -252,8 +254,9 @@ class PoseMailboxes:
             for sub in self.single.values():
                 sub.undeclare()
             self.single.clear()
+            # not our own poses: the brain skips them, and a delivery back costs a decode
             self.everybody = self.session.declare_subscriber(
-                self.keys.all_poses, ring(self.capacity)
+                self.keys.all_poses, ring(self.capacity), allowed_origin=zenoh.Locality.REMOTE
             )
             return set()
         for n in nrids:
@@ -303,10 +306,10 @@ class RobotProcess:
         if why is not None:
             self.inbox.reject(why, f"sensors nRID {msg.nrid} tick {msg.tick} t {msg.t}")
             return
-        try:
-            self.inbox.sensors.put_nowait(msg)
-        except queue.Full:
+        if self.inbox.sensors.qsize() >= SENSORS_QUEUE:
             self.inbox.reject("sensors_queue_full", "sensor queue full")
+            return
+        self.inbox.sensors.put(msg)
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
         try:
