@@ -255,7 +255,8 @@ class LidarScene:
         angles = spec.angles()
         a0 = float(angles[0])
         step = float(angles[1] - angles[0]) if beams > 1 else TWO_PI
-        ca, sa = np.cos(angles), np.sin(angles)
+        unit = spec.unit_vectors()  # cos, sin of the angles, computed once per spec
+        ca, sa = unit[:, 0], unit[:, 1]
         ch, sh = np.cos(h)[:, None], np.sin(h)[:, None]
         dir_x = (ch * ca - sh * sa).reshape(-1)  # (N * B,) world-frame beam directions
         dir_y = (sh * ca + ch * sa).reshape(-1)
@@ -280,7 +281,8 @@ class LidarScene:
             disc_c.append(c[rows, cols])
         bxy = np.asarray(bodies_xy, dtype=float).reshape(-1, 2)
         if len(bxy):
-            br = np.broadcast_to(np.asarray(bodies_r, dtype=float), (len(bxy),))
+            br = np.asarray(bodies_r, dtype=float)
+            br = np.full(len(bxy), float(br)) if br.ndim == 0 else br.reshape(len(bxy))
             me = np.asarray(self_index, dtype=np.int64).reshape(-1)
             if len(me) != n_cast:
                 raise ValueError(f"self_index: expected shape ({n_cast},), got {me.shape}")
@@ -347,7 +349,7 @@ class LidarScene:
         delta = np.mod(phi1 - phi0 + math.pi, TWO_PI) - math.pi
         start = np.where(delta >= 0.0, phi0, phi1)
         lo, hi = _beam_intervals(start, np.abs(delta), h[rows], a0, step, beams)
-        pair = np.tile(np.arange(len(rows)), 2)
+        pair = np.arange(2 * len(rows)) % max(len(rows), 1)  # each interval's pair, twice
         cnt = np.maximum(hi - lo + 1, 0)
         for sl in _chunks(cnt):
             qid, beam = _expand(lo[sl], hi[sl])
@@ -384,7 +386,7 @@ class LidarScene:
         start = np.where(inside, h[rows] + a0, np.arctan2(wy, wx) - half)
         width = np.where(inside, TWO_PI, 2.0 * half)
         lo, hi = _beam_intervals(start, width, h[rows], a0, step, beams)
-        pair = np.tile(np.arange(len(rows)), 2)
+        pair = np.arange(2 * len(rows)) % max(len(rows), 1)  # each interval's pair, twice
         cnear = wx * wx + wy * wy - r * r
         cnt = np.maximum(hi - lo + 1, 0)
         for sl in _chunks(cnt):
