@@ -30,11 +30,12 @@ def slot_targets(
     """World position of each robot's slot given the formation leader's true pose (eq. 13)."""
     root = matrix.root
     pose = Pose2D(float(leader_pose[0]), float(leader_pose[1]), float(leader_pose[2]))
-    out = {}
-    for nrid in nrids:
-        if nrid in matrix.nrids and nrid != root:
-            out[nrid] = robot_to_world(pose, matrix.slot(nrid) - matrix.slot(root))
-    return out
+    members = set(matrix.nrids)
+    chosen = [n for n in nrids if n in members and n != root]
+    if not chosen:
+        return {}
+    offsets = np.array([matrix.slot(n) for n in chosen]) - matrix.slot(root)
+    return dict(zip(chosen, robot_to_world(pose, offsets), strict=True))  # one transform
 
 
 class RunRecorder:
