@@ -25,8 +25,6 @@ TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
 CPUS_ENV = "SWARM_CPUS"  # comma list of CPU numbers the child pins itself to
 BATCH_ENV = "SWARM_SCHED_BATCH"  # "1": the child runs under SCHED_BATCH; "helpers": its
 # helper threads only (see main_thread_back_to_normal)
-ZENOH_RUNTIME_ENV = "ZENOH_RUNTIME"  # zenoh's thread pools (RON), read when a process starts
-ONE_CORE_RUNTIME = "(rx: (worker_threads: 1))"  # a pinned child: one receiving thread, not 2
 
 
 class PlacementError(ValueError):
@@ -99,9 +97,7 @@ def spawn(
     """Start `cmd` in its own process group, its output to `log_path` (or nowhere).
 
     With `cpu`, the child pins itself to that CPU; with `batch`, it runs under SCHED_BATCH,
-    with `batch_helpers` its helper threads do (see `pin_from_env`). A pinned child also gets
-    one zenoh receiving thread instead of two (ONE_CORE_RUNTIME, unless ZENOH_RUNTIME is set
-    already): on one core a second one runs nothing in parallel, it only adds hand-offs.
+    with `batch_helpers` its helper threads do (see `pin_from_env`).
     """
     log = log_path.open("wb") if log_path is not None else None
     env = None
@@ -109,7 +105,6 @@ def spawn(
         env = dict(os.environ)
         if cpu is not None:
             env[CPUS_ENV] = str(cpu)
-            env.setdefault(ZENOH_RUNTIME_ENV, ONE_CORE_RUNTIME)
         if batch or batch_helpers:
             env[BATCH_ENV] = "1" if batch else "helpers"
     try:

@@ -16,8 +16,6 @@ from hypothesis import strategies as st
 from launcher.procs import (
     BATCH_ENV,
     CPUS_ENV,
-    ONE_CORE_RUNTIME,
-    ZENOH_RUNTIME_ENV,
     available_cpus,
     cpu_placement,
     end_process,
@@ -87,46 +85,6 @@ def test_a_robot_sharing_a_core_runs_under_sched_batch_with_all_its_threads(
 def test_without_a_cpu_the_child_keeps_every_cpu(tmp_path: Path) -> None:
     every = list(available_cpus())
     assert _child_affinity(tmp_path, None) == f"{every} {every} False False"
-
-
-_RUNTIME_PROBE = (
-    "import os, sys, zenoh\n"
-    "print(os.environ.get('ZENOH_RUNTIME'))\n"
-    "conf = zenoh.Config()\n"
-    "conf.insert_json5('scouting/multicast/enabled', 'false')\n"
-    "conf.insert_json5('listen/endpoints', '[\"tcp/127.0.0.1:0\"]')\n"
-    "with zenoh.open(conf):\n"
-    "    print('session open')\n"
-)
-
-
-def _runtime_of_child(tmp_path: Path, cpu: int | None, monkeypatch, user: str | None) -> str:
-    if user is None:
-        monkeypatch.delenv(ZENOH_RUNTIME_ENV, raising=False)
-    else:
-        monkeypatch.setenv(ZENOH_RUNTIME_ENV, user)
-    log = tmp_path / "runtime.log"
-    proc = spawn([sys.executable, "-c", _RUNTIME_PROBE], log, cpu)
-    try:
-        proc.wait(TIMEOUT_S)
-    finally:
-        end_process(proc)
-    return log.read_text().strip()
-
-
-@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
-def test_a_pinned_child_gets_one_zenoh_receiving_thread_unless_told_otherwise(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """zenoh parses the setting (a session opens under it); the user's own value wins; an
-    unpinned child is left with zenoh's default."""
-    cpu = available_cpus()[-1]
-    assert _runtime_of_child(tmp_path, cpu, monkeypatch, None) == (
-        f"{ONE_CORE_RUNTIME}\nsession open"
-    )
-    mine = "(rx: (worker_threads: 2))"
-    assert _runtime_of_child(tmp_path, cpu, monkeypatch, mine) == f"{mine}\nsession open"
-    assert _runtime_of_child(tmp_path, None, monkeypatch, None) == "None\nsession open"
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity here")
