@@ -244,12 +244,6 @@ class PoseMailboxes:
     def subscribers(self) -> list[zenoh.Subscriber]:
         return [self.everybody] if self.everybody is not None else list(self.single.values())
 
-    def keyed(self) -> list[tuple[zenoh.Subscriber, int | None]]:
-        """Each subscriber with the nRID its key names (None: the wildcard, keys vary)."""
-        if self.everybody is not None:
-            return [(self.everybody, None)]
-        return [(sub, n) for n, sub in self.single.items()]
-
     def want(self, nrids: frozenset[int] | None, now: float, drain: Callable[[], None]) -> set[int]:
         """Hear `nrids` (None: everybody) from now on; returns the nRIDs no longer heard."""
         ring = zenoh.handlers.RingChannel
@@ -317,16 +311,13 @@ class RobotProcess:
             return
         self.inbox.sensors.put(msg)
 
-    def _on_pose(self, sample: zenoh.Sample, key_nrid: int | None = None) -> None:
-        """`key_nrid`: the nRID of the subscription's own key, when it names one robot (its
-        samples all come on that key); None: read it off the sample's key."""
+    def _on_pose(self, sample: zenoh.Sample) -> None:
         try:
             msg = decode(PoseMsg, sample.payload.to_bytes())
         except DecodeError as err:
             self.inbox.reject("pose_malformed", err)
             return
-        if key_nrid is None:
-            key_nrid = nrid_from_key(str(sample.key_expr))
+        key_nrid = nrid_from_key(str(sample.key_expr))
         source = source_key(sample.source_info)
         now = time.monotonic()
         with self.inbox.lock:
@@ -391,20 +382,15 @@ class RobotProcess:
         running a Python callback as they arrive: the receiving thread never takes the GIL from
         the one computing the tick, and a tick reads them all at once.
         """
-        for sub, handle in self._mailboxes:
+        boxes = list(self._mailboxes)
+        if self._poses is not None:
+            boxes += [(sub, self._on_pose) for sub in self._poses.subscribers()]
+        for sub, handle in boxes:
             for _ in range(MAILBOX):
                 sample = sub.try_recv()
                 if sample is None:
                     break
                 handle(sample)
-        if self._poses is None:
-            return
-        for sub, key_nrid in self._poses.keyed():
-            for _ in range(MAILBOX):
-                sample = sub.try_recv()
-                if sample is None:
-                    break
-                self._on_pose(sample, key_nrid)
 
     def _report_rejected(self, events_pub, t: float, *, final: bool = False) -> None:
         """Publish the counters (an EventMsg of kind "rejected") if they changed."""

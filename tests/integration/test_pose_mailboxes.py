@@ -49,13 +49,11 @@ def test_a_follower_hears_only_its_chain_and_a_leader_everybody() -> None:
         assert boxes.want(frozenset({3}), 1.5 + POSE_KEEP_S, lambda: drained.append(1)) == {1, 2}
         assert drained  # what the going subscriptions held was handled first
         assert sorted(boxes.single) == [3]
-        assert boxes.keyed() == [(boxes.single[3], 3)]  # its samples: all on robot 3's key
 
         # next in line: everybody, and for good
         assert boxes.want(None, 20.0, lambda: None) == set()
         assert _heard(boxes, pubs, {1, 2, 3, 4}) == {1, 2, 3, 4}
         assert boxes.want(frozenset({3}), 40.0, lambda: None) == set()
         assert boxes.everybody is not None and not boxes.single
-        assert boxes.keyed() == [(boxes.everybody, None)]  # a wildcard: keys vary
         boxes.close()
         assert boxes.subscribers() == []
