@@ -23,8 +23,8 @@ from sim_world import recording_worker
 from sim_world.physics import WorldSim
 from sim_world.recording import RRD_NAME
 from sim_world.recording_worker import RecordingWorker
-from sim_world.scenario import load_scenario
 from tests.integration.test_recording import read_recording, with_field
+from tests.support.inprocess import driving_sim
 
 pytestmark = pytest.mark.integration
 
@@ -33,15 +33,7 @@ EVENT_TIMEOUT_S = 30.0  # [s] wall clock for a process to reach a state or end
 
 
 def _sim(name: str = "open-field") -> tuple[WorldSim, object]:
-    sc = load_scenario(name)
-    m = sc.mission
-    starts = np.array([[s.x, s.y, s.theta] for s in m.starts])
-    sim = WorldSim(
-        m.robot, list(m.nrids), starts, sc.polygons, sc.circles, m.dt_s, np.random.default_rng(0)
-    )
-    for n in m.nrids:
-        sim.set_wheels(n, 2.0, 2.5)
-    return sim, sc
+    return driving_sim(name, (2.0, 2.5))
 
 
 def _wait_until(predicate, what: str, timeout_s: float = EVENT_TIMEOUT_S) -> None:

@@ -103,3 +103,19 @@ class InProcessRun:
             if f is not None and f.sigma == -1 and f.stopped:
                 return f.reason if f.reason.startswith("blocked") else "blocked: " + f.reason
         return "duration exceeded"
+
+
+def driving_sim(name: str, wheels: tuple[float, float]) -> tuple[WorldSim, Scenario]:
+    """A seeded WorldSim of built-in scenario `name` at its starts, every robot's wheels set
+    to `wheels` [rad/s]: a world that moves, for tests of what records it."""
+    from sim_world.scenario import load_scenario
+
+    sc = load_scenario(name)
+    m = sc.mission
+    starts = np.array([[s.x, s.y, s.theta] for s in m.starts])
+    sim = WorldSim(
+        m.robot, list(m.nrids), starts, sc.polygons, sc.circles, m.dt_s, np.random.default_rng(0)
+    )
+    for n in m.nrids:
+        sim.set_wheels(n, *wheels)
+    return sim, sc

@@ -165,20 +165,12 @@ def test_the_formation_is_encoded_again_only_when_it_changes():
 
 
 def _recorder_with_ticks(ticks: int):
-    import numpy as np
 
-    from sim_world.physics import WorldSim
     from sim_world.report import RunRecorder
-    from sim_world.scenario import load_scenario
+    from tests.support.inprocess import driving_sim
 
-    sc = load_scenario("open-field")
+    sim, sc = driving_sim("open-field", (1.0, 1.5))
     m = sc.mission
-    starts = np.array([[s.x, s.y, s.theta] for s in m.starts])
-    sim = WorldSim(
-        m.robot, list(m.nrids), starts, sc.polygons, sc.circles, m.dt_s, np.random.default_rng(0)
-    )
-    for n in m.nrids:
-        sim.set_wheels(n, 1.0, 1.5)
     recorder = RunRecorder(sc, Path("unused"))
     steps = []
 
