@@ -14,9 +14,10 @@ handed over at the next tick; beyond MAX_PENDING_BYTES, ticks are left out of th
 counted (`dropped_ticks`, in the report's timing). `close` hands over the rest, with the
 outcome, and waits for the child to finish the file.
 
-The child ignores SIGINT and SIGTERM: it ends when its input ends. A world stopped by a signal
-(`swarm up` signals the world's whole process group) still closes the recording properly, and
-a world killed outright still leaves everything it wrote to the pipe in the file.
+The child runs in a session of its own and ignores SIGINT and SIGTERM: it ends when its input
+ends. A world stopped by a signal (`swarm up` signals the world's whole process group) still
+closes the recording properly, and a world killed outright still leaves everything it wrote to
+the pipe in the file.
 """
 
 from __future__ import annotations
@@ -111,11 +112,15 @@ class RecordingWorker:
         if importlib.util.find_spec("rerun") is None:  # the child imports it, not the world
             log.warning("rerun-sdk is not installed: recording is off (pip install .[viz])")
             return None
+        # In a session of its own: a signal to the world's process group (`swarm up`'s
+        # SIGINT) must not reach it, not even while it is still importing, before it could
+        # ignore signals; it ends when the world closes its input.
         proc = subprocess.Popen(
             [sys.executable, "-m", "sim_world.recording_worker"],
             stdin=subprocess.PIPE,
             stdout=subprocess.DEVNULL,
             close_fds=True,
+            start_new_session=True,
         )
         worker = cls(proc, scenario, all_scans)
         worker._send(Opening(scenario, Path(out_dir), all_scans, viewer_url))
