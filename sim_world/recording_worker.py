@@ -155,8 +155,8 @@ class RecordingWorker:
         frame = TickFrame(
             int(sim.tick),
             float(sim.t),
-            sim.poses.copy(),
-            sim.alive.copy(),
+            sim.poses,  # no copy: `_send` pickles the frame at once
+            sim.alive,
             sent_formation,  # type: ignore[arg-type]
             frozenset(live),
             rows,

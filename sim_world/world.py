@@ -277,7 +277,6 @@ class WorldProcess:
         self.recorder.restore_history(rows)
         # what the dead world appended after its last checkpoint goes: we step it again
         self._history_log = HistoryLog(self.cfg.out_dir / CHECKPOINT_HISTORY, keep_rows=len(rows))
-        self._history_log.written = len(rows)
         self.inbox.events = [EventMsg(**e) for e in state["events"]]
         self.last_cmd_seq = {int(k): v for k, v in state["last_cmd_seq"].items()}
         self._seq_at_resume = dict(self.last_cmd_seq)
@@ -616,7 +615,7 @@ class HistoryLog:
 
     def __init__(self, path: Path, keep_rows: int | None = None) -> None:
         self.path = path
-        self.written = 0  # rows of the recorder already in the file
+        self.written = keep_rows or 0  # rows of the recorder already in the file
         self._fd: int | None = None
         self._keep_rows = keep_rows  # on a resume: truncate the file to this many rows first
 

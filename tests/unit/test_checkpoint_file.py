@@ -217,7 +217,6 @@ def test_a_torn_row_is_ignored_and_a_resume_truncates_what_came_after(tmp_path):
     # a world resumed at the 4th tick keeps 4 rows and appends after them
     kept = read_history(path, recorder.row_width, times[3])
     resumed = HistoryLog(path, keep_rows=len(kept))
-    resumed.written = len(kept)
     shorter, step2, _ = _recorder_with_ticks(0)
     shorter.restore_history(kept)
     step2(2)
