@@ -23,6 +23,7 @@ FORMATION_ERROR_PNG = "formation_error.png"
 DPI = 100
 TRAJECTORIES_SIZE_IN = (9.0, 7.0)  # -> 900 x 700 px
 FORMATION_ERROR_SIZE_IN = (9.0, 4.5)  # -> 900 x 450 px
+LEGEND_LINE_WIDTH = 4.0  # points
 SIGMA_COLORS = {-1: "black", 0: "tab:green", 1: "tab:orange", 2: "tab:red", 3: "tab:purple"}
 
 
@@ -131,7 +132,11 @@ def plot_formation_error(
         ax.set_xlim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
     ax.set_ylim(bottom=0.0)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        legend = ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        # Converged followers' curves lie on one another; the legend's thick marks still tell
+        # every follower's colour.
+        for handle in legend.get_lines():
+            handle.set_linewidth(LEGEND_LINE_WIDTH)
     fig.subplots_adjust(left=0.08, right=0.86, top=0.9, bottom=0.12)
     fig.savefig(path, dpi=DPI)
     return path

@@ -292,7 +292,8 @@ def test_without_rerun_the_run_says_so_once_and_runs(tmp_path: Path) -> None:
     ("name", "size_in", "colours"),
     [
         (TRAJECTORIES_PNG, TRAJECTORIES_SIZE_IN, 5),  # every robot's path
-        (FORMATION_ERROR_PNG, FORMATION_ERROR_SIZE_IN, 2),  # followers' curves (they overlap)
+        # every follower: converged curves overlap, the legend's thick marks do not
+        (FORMATION_ERROR_PNG, FORMATION_ERROR_SIZE_IN, 4),
     ],
 )
 def test_plots_exist_have_their_size_and_are_not_blank(
