@@ -20,6 +20,7 @@ robot retries, and fails rather than fly a mission it cannot trust.
 from __future__ import annotations
 
 import collections
+import faulthandler
 import functools
 import json
 import logging
@@ -132,6 +133,7 @@ class Planner:
 
 
 LOWEST_NICE = 19
+STOP_TRACE_AFTER_S = 3.0  # [s] after SIGTERM/SIGINT: every thread's stack to stderr
 
 
 def lowest_priority() -> None:
@@ -588,10 +590,20 @@ class RobotProcess:
 
 def run_robot(nrid: int, opts: ZenohOptions, mission_timeout_s: float = 30.0) -> int:
     proc = RobotProcess(nrid, opts, mission_timeout_s)
+    install_stop_handlers(proc.stop)
+    return proc.run()
+
+
+def install_stop_handlers(stop: threading.Event, trace_after_s: float = STOP_TRACE_AFTER_S) -> None:
+    """SIGTERM and SIGINT set `stop`; if the process is still there `trace_after_s` later,
+    every thread's stack goes to stderr.
+
+    A stop that hangs (a Zenoh close, a thread that does not end) so says where, before the
+    launcher's SIGKILL (TERM_GRACE_S = 5 s) leaves nothing to look at."""
 
     def handler(_signum: int, _frame: object) -> None:
-        proc.stop.set()
+        stop.set()
+        faulthandler.dump_traceback_later(trace_after_s)
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    return proc.run()

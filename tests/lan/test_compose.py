@@ -178,7 +178,9 @@ def test_compose_services_run_as_written_and_the_mission_succeeds(
     _report, code = fly(run)
     assert code == 0
     stops = run.stop(sorted(ROBOTS))
-    assert stops == dict.fromkeys(stops, 0), f"robots did not stop cleanly: {stops}"
+    assert stops == dict.fromkeys(stops, 0), (
+        f"robots did not stop cleanly: {stops}\n{tails(run.all_logs())}"  # a hung stop's stacks
+    )
 
 
 @pytest.mark.lan
@@ -202,7 +204,9 @@ def test_secure_compose_runs_as_written_and_the_acl_is_in_force(
     assert [x["nrid"] for x in report["leaders"]] == [1]
     assert report["rejected_messages"] == {}
     stops = run.stop(sorted(ROBOTS))
-    assert stops == dict.fromkeys(stops, 0), f"robots did not stop cleanly: {stops}"
+    assert stops == dict.fromkeys(stops, 0), (
+        f"robots did not stop cleanly: {stops}\n{tails(run.all_logs())}"  # a hung stop's stacks
+    )
     # The swarm is gone, its router is up: a stranger on swarmnet, with the folders that
     # world, robot-1 and the monitor service would mount.
     assert run.procs["router"].poll() is None, tails([run.log("router")])
