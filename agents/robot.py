@@ -152,8 +152,9 @@ class RobotError(RuntimeError):
 
 @dataclass
 class _Inbox:
-    # C-implemented, no Condition to take at each put and get: the tick's own hand-off
-    sensors: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
+    # C-implemented, no Condition to take at each put and get: the tick's own hand-off. None
+    # is no sensors but a wake-up (`RobotProcess.request_stop`).
+    sensors: queue.SimpleQueue[SensorsMsg | None] = field(default_factory=queue.SimpleQueue)
     peers: dict[int, PoseMsg] = field(default_factory=dict)
     heard: dict[int, float] = field(default_factory=dict)  # wall clock of the newest pose
     alive: set[int] = field(default_factory=set)
@@ -295,6 +296,15 @@ class RobotProcess:
         self.pose_guard: PoseGuard
         self.sensors_guard: SensorsGuard
         self.formation_guard: FormationGuard
+
+    def request_stop(self) -> None:
+        """End the main loop (the signal handlers call this)."""
+        self.stop.set()
+        # Wake the loop's SimpleQueue.get too. On CPython 3.11, a get(timeout) that a signal
+        # handler interrupts and that is past its deadline when the handler returns then
+        # waits for the next put without limit: after the world has gone, forever (the robot
+        # ignored SIGTERM in tests/lan; tests/agents/test_stop_handlers.py).
+        self.inbox.sensors.put(None)
 
     # -- callbacks (Zenoh threads) -------------------------------------------------------
     def _on_sensors(self, sample: zenoh.Sample) -> None:
@@ -523,15 +533,19 @@ class RobotProcess:
                     try:
                         sensors = self.inbox.sensors.get(timeout=IDLE_DRAIN_S)
                     except queue.Empty:
+                        sensors = None
+                    if sensors is None:  # no sensors, or a stop's wake-up
                         planner.wait()  # it changes the mailboxes: over before a drain
                         self._drain()
                         continue
                     planner.wait(needed=True)  # the last tick's plan steers this one
                     while not self.inbox.sensors.empty():  # realtime: act on the newest
                         try:
-                            sensors = self.inbox.sensors.get_nowait()
+                            newer = self.inbox.sensors.get_nowait()
                         except queue.Empty:
                             break
+                        if newer is not None:
+                            sensors = newer
                     self._drain()
                     with self.inbox.lock:
                         incoming, self.inbox.formations = self.inbox.formations, []
@@ -590,19 +604,21 @@ class RobotProcess:
 
 def run_robot(nrid: int, opts: ZenohOptions, mission_timeout_s: float = 30.0) -> int:
     proc = RobotProcess(nrid, opts, mission_timeout_s)
-    install_stop_handlers(proc.stop)
+    install_stop_handlers(proc.request_stop)
     return proc.run()
 
 
-def install_stop_handlers(stop: threading.Event, trace_after_s: float = STOP_TRACE_AFTER_S) -> None:
-    """SIGTERM and SIGINT set `stop`; if the process is still there `trace_after_s` later,
+def install_stop_handlers(
+    stop: Callable[[], None], trace_after_s: float = STOP_TRACE_AFTER_S
+) -> None:
+    """SIGTERM and SIGINT call `stop`; if the process is still there `trace_after_s` later,
     every thread's stack goes to stderr.
 
     A stop that hangs (a Zenoh close, a thread that does not end) so says where, before the
     launcher's SIGKILL (TERM_GRACE_S = 5 s) leaves nothing to look at."""
 
     def handler(_signum: int, _frame: object) -> None:
-        stop.set()
+        stop()
         faulthandler.dump_traceback_later(trace_after_s)
 
     signal.signal(signal.SIGINT, handler)

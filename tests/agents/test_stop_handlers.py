@@ -1,4 +1,4 @@
-"""A robot's stop signal sets its stop event; a stop that hangs dumps every thread's stack."""
+"""A robot's stop signal ends its main loop; a stop that hangs dumps every thread's stack."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ CHILD = """
 import os, signal, sys, threading
 from agents.robot import install_stop_handlers
 stop = threading.Event()
-install_stop_handlers(stop, trace_after_s=0.2)
+install_stop_handlers(stop.set, trace_after_s=0.2)
 os.kill(os.getpid(), signal.SIGTERM)
 assert stop.wait(10), "SIGTERM did not set the stop event"
 print("stop set", flush=True)
@@ -81,3 +81,51 @@ def test_a_stop_that_hangs_says_where() -> None:
     text = "".join(err_lines)
     assert text.startswith("Timeout (0:00:00.2"), text  # faulthandler's own header
     assert "most recent call first" in text
+
+
+# The shape of the CPython 3.11 bug: a signal lands during SimpleQueue.get(timeout) and its
+# handler returns after the get's deadline; the get then waited for the next put forever.
+WAKE_CHILD = """
+import queue, signal, sys, time
+from agents.robot import RobotProcess
+from swarm.transport import ZenohOptions
+proc = RobotProcess(1, ZenohOptions())
+def handler(*_):
+    t = time.monotonic()
+    while time.monotonic() - t < 0.1:  # past the get's 50 ms deadline
+        pass
+    if sys.argv[1] == "request_stop":
+        proc.request_stop()
+    else:
+        proc.stop.set()
+signal.signal(signal.SIGALRM, handler)
+signal.setitimer(signal.ITIMER_REAL, 0.01)
+try:
+    got = proc.inbox.sensors.get(timeout=0.05)
+except queue.Empty:
+    got = "empty"
+print(f"woken: {got} {proc.stop.is_set()}", flush=True)
+"""
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("how", ["request_stop", "stop_event_only"])
+def test_request_stop_wakes_a_sensors_wait_that_a_signal_interrupted(how: str) -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WAKE_CHILD, how],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        out, err = proc.communicate(timeout=5.0)  # a hang, not a slow machine, exceeds it
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+    if how == "request_stop":
+        assert out == "woken: None True\n", err
+    elif sys.version_info < (3, 13):  # the bug this works around: the get never returns
+        assert proc.returncode == -9 and out == "", (out, err)
+    else:  # SimpleQueue rewritten in 3.13: the get times out as it should
+        assert out == "woken: empty True\n", err
