@@ -222,13 +222,28 @@ def options_from_args(args: argparse.Namespace) -> ZenohOptions:
     )
 
 
+# Of two peers that discover each other, only the one with the greater Zenoh ID dials. With
+# Zenoh's default both dial at once, and the two links of one session carried declarations and
+# data out of order: after a healed link, samples were dropped ("unknown scope") or handed to
+# the subscriber of another key (tests/lan; docs/decisions.md).
+PEER_DIAL_STRATEGY = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
+AUTOCONNECT_STRATEGY_KEYS = (
+    "scouting/multicast/autoconnect_strategy",
+    "scouting/gossip/autoconnect_strategy",
+)
+
+
 def make_config(opts: ZenohOptions) -> zenoh.Config:
     """zenoh.Config: the config file (if any), then the explicit options on top.
 
     Keys: mode, connect/endpoints, listen/endpoints, scouting/multicast/enabled,
-    scouting/multicast/interface, transport/link/tx/lease [ms].
+    scouting/multicast/interface, transport/link/tx/lease [ms]. The autoconnect strategies
+    (AUTOCONNECT_STRATEGY_KEYS) are PEER_DIAL_STRATEGY unless the file sets them.
     """
     conf = _load_config_file(opts.config_file) if opts.config_file else zenoh.Config()
+    for key in AUTOCONNECT_STRATEGY_KEYS:
+        if json.loads(conf.get_json(key)) is None:
+            conf.insert_json5(key, json.dumps(PEER_DIAL_STRATEGY))
     settings: list[tuple[str, str, object]] = [("mode", "--mode", opts.mode)]
     if opts.connect:
         settings.append(("connect/endpoints", "--connect", list(opts.connect)))
@@ -258,6 +273,7 @@ def open_session(opts: ZenohOptions) -> zenoh.Session:
     Raises TransportConfigError for bad options, TransportError when zenoh cannot open.
     """
     conf = make_config(opts)
+    zenoh.try_init_log_from_env()  # RUST_LOG=zenoh=debug and the like: Zenoh's own log
     try:
         return zenoh.open(conf)
     except zenoh.ZError as e:

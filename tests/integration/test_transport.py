@@ -13,7 +13,9 @@ import pytest
 import zenoh
 
 from swarm.transport import (
+    AUTOCONNECT_STRATEGY_KEYS,
     LOCAL_CONNECT_RETRY,
+    PEER_DIAL_STRATEGY,
     TransportConfigError,
     ZenohOptions,
     add_zenoh_arguments,
@@ -137,6 +139,19 @@ def test_make_config_applies_options_over_the_file(tmp_path: Path) -> None:
     assert json.loads(conf.get_json("scouting/multicast/interface")) == "127.0.0.1"
 
 
+def test_peers_dial_only_the_greater_zid_unless_the_file_says_otherwise(tmp_path: Path) -> None:
+    conf = make_config(ZenohOptions())
+    for key in AUTOCONNECT_STRATEGY_KEYS:
+        assert json.loads(conf.get_json(key)) == PEER_DIAL_STRATEGY
+    p = tmp_path / "z.json5"
+    p.write_text('{ scouting: { gossip: { autoconnect_strategy: "always" } } }')
+    conf = make_config(ZenohOptions(config_file=str(p)))
+    assert json.loads(conf.get_json("scouting/gossip/autoconnect_strategy")) == "always"
+    assert json.loads(conf.get_json("scouting/multicast/autoconnect_strategy")) == (
+        PEER_DIAL_STRATEGY
+    )
+
+
 def test_local_options_are_loopback_peers_without_multicast() -> None:
     world = local_options(7447, listen=True)
     robot = local_options(7447, listen=False, lease_ms=500)
@@ -208,6 +223,48 @@ def test_robots_hear_each_other_through_gossip_and_after_the_world_left() -> Non
         world.close()
         done.clear()
         assert put_until(pub, b"pose", done)
+
+
+def links_per_peer(session: zenoh.Session) -> dict[str, int]:
+    """{peer ZID: links of our session to it}, from Zenoh's admin space."""
+    links: dict[str, int] = {}
+    zid = str(session.info.zid())
+    for reply in session.get(f"@/{zid}/session/transport/unicast/*/link/*", timeout=TIMEOUT_S):
+        if reply.ok is not None:
+            peer = str(reply.ok.key_expr).split("/")[5]
+            links[peer] = links.get(peer, 0) + 1
+    return links
+
+
+@pytest.mark.integration
+def test_each_pair_of_local_peers_shares_one_link() -> None:
+    """Robots that learn of each other by gossip dial once, not both at the same moment: two
+    links under one Zenoh session carried declarations and data out of order (see
+    PEER_DIAL_STRATEGY). With Zenoh's default every robot pair here had two links."""
+    port = free_tcp_port()
+    with (
+        open_session(local_options(port, listen=True)) as world,
+        open_session(local_options(port, listen=False)) as r1,
+        open_session(local_options(port, listen=False)) as r2,
+        open_session(local_options(port, listen=False)) as r3,
+    ):
+        robots = (r1, r2, r3)
+        heard = [threading.Event() for _ in robots]
+        subs = [
+            r.declare_subscriber(f"swarm/test/links/{i}", lambda _s, e=heard[i]: e.set())
+            for i, r in enumerate(robots)
+        ]
+        for i, r in enumerate(robots):  # every robot reaches every other one directly
+            pub = r.declare_publisher(f"swarm/test/links/{(i + 1) % 3}")
+            assert put_until(pub, b"x", heard[(i + 1) % 3])
+            pub2 = r.declare_publisher(f"swarm/test/links/{(i + 2) % 3}")
+            heard[(i + 2) % 3].clear()
+            assert put_until(pub2, b"x", heard[(i + 2) % 3])
+        for s in (world, *robots):
+            links = links_per_peer(s)
+            assert len(links) == 3 and set(links.values()) == {1}, links
+        for sub in subs:
+            sub.undeclare()
 
 
 @pytest.mark.integration

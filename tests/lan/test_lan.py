@@ -234,9 +234,9 @@ def test_cut_leader_link_is_detected_within_lease(lab: NetLab, tmp_path: Path, h
 
     # Running, formation established, well before the goal.
     wait_for(
-        lambda: any(x["t"] >= 5.0 for x in lines("clock")),
+        lambda: any(x["t"] >= 5.0 for x in lines("clock")) and lines("formation", leader=1),
         STARTUP_DEADLINE_S,
-        "the world clock to reach 5 s",
+        "the world clock to reach 5 s and robot 1's formation state",
     )
     assert world.poll() is None
     epoch0 = max(x["epoch"] for x in lines("formation", leader=1))
@@ -305,13 +305,11 @@ def test_cut_leader_link_is_detected_within_lease(lab: NetLab, tmp_path: Path, h
     poses = [x for x in window if x["k"] == "pose"]
     assert formations, "no formation state in the window after the heal"
     publishers = {(x["leader"], x["epoch"]) for x in formations}
+    # With both peers dialling, the two links of one session delivered samples under the
+    # wrong key (poses to the formation subscriber...) in 1 of 5 heals, and robots 1 and 2
+    # could not hear each other: swarm.transport.PEER_DIAL_STRATEGY.
     crossed = crossed_keys(logs)
-    if publishers != {(2, takeover["epoch"])} and crossed:
-        # Seen in about 1 of 5 heals: after the link came back, zenoh handed samples to the
-        # subscribers of other keys (poses to the formation or sensors subscriber, one
-        # robot's pose on another's key). Our decoders and guards dropped and counted every
-        # one, but the robots concerned could not hear each other, and two led. Upstream.
-        pytest.xfail(f"zenoh delivered samples under the wrong key after the heal: {crossed}")
+    assert not crossed, f"samples delivered under the wrong key after the heal: {crossed}"
     assert publishers == {(2, takeover["epoch"])}, f"formation publishers: {publishers}"
     leading = {x["nrid"] for x in poses if x["role"] == "leader"}
     assert leading == {2}, f"robots that say they lead: {leading}"
