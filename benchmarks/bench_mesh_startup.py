@@ -4,8 +4,10 @@ One "world" session (this process) listens on loopback; N robot processes connec
 `swarm up` starts them, declare a liveliness token and wait up to --wait-s for every robot's
 token (gossip scouting links them to each other). A start-up fails when some robot never sees
 another's token. Runs --reps start-ups with zenoh's default unicast transport and as many with
-its low-latency one (`transport/unicast/lowlatency`, QoS off), alternating. This is the
-measurement behind "Not zenoh's low-latency transport" in docs/decisions.md.
+its low-latency one (`transport/unicast/lowlatency`, QoS off), alternating, both with swarm's
+dial strategy (`swarm.transport.PEER_DIAL_STRATEGY`). Before that strategy the low-latency
+transport failed 4 of 15 start-ups; see "swarm up runs Zenoh's low-latency transport" in
+docs/decisions.md.
 
     .venv/bin/python benchmarks/bench_mesh_startup.py [--robots 5] [--reps 15] [--wait-s 5]
 """
@@ -27,10 +29,7 @@ import json, sys, threading, time, zenoh
 from swarm.transport import local_options, make_config
 port, me, n = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
 low, wait_s = sys.argv[4] == "1", float(sys.argv[5])
-conf = make_config(local_options(port, listen=False))
-if low:
-    conf.insert_json5("transport/unicast/lowlatency", "true")
-    conf.insert_json5("transport/unicast/qos/enabled", "false")
+conf = make_config(local_options(port, listen=False, low_latency=low))
 seen, everyone = set(), threading.Event()
 def on_token(sample):
     seen.add(str(sample.key_expr).rsplit("/", 1)[1])
@@ -52,10 +51,7 @@ def startup(n: int, low: bool, wait_s: float) -> bool:
     import zenoh
 
     port = free_tcp_port()
-    conf = make_config(local_options(port, listen=True))
-    if low:
-        conf.insert_json5("transport/unicast/lowlatency", "true")
-        conf.insert_json5("transport/unicast/qos/enabled", "false")
+    conf = make_config(local_options(port, listen=True, low_latency=low))
     with zenoh.open(conf):
         args = [str(port), "", str(n), str(int(low)), str(wait_s)]
         procs = []

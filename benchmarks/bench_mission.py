@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from benchmarks._skeleton import skeleton_ticks  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement  # noqa: E402
-from launcher.up import end_process, spawn  # noqa: E402
+from launcher.up import end_process, spawn, transport_args  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.messages import (  # noqa: E402
     CmdMsg,
@@ -95,7 +95,7 @@ def run_mission(
     world_cpu, robot_cpus = cpu_placement(len(sc.mission.starts), available_cpus() if pin else ())
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    common = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
+    common = transport_args(sc)  # swarm up's Zenoh flags
     cli = [sys.executable, "-m", "launcher.cli"]
     procs = {
         "world": spawn(

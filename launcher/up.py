@@ -33,9 +33,18 @@ from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
 from sim_world.scenario import Scenario
 from swarm.keys import Keys
-from swarm.messages import DecodeError, EventMsg, FormationMsg, TruthMsg, decode, encode
+from swarm.messages import (
+    DecodeError,
+    EventMsg,
+    FormationMsg,
+    SensorsMsg,
+    TruthMsg,
+    decode,
+    encode,
+)
 from swarm.topology import supersedes
 from swarm.transport import (
+    LOW_LATENCY_MAX_PUT_B,
     ZenohOptions,
     free_tcp_port,
     local_connect_endpoint,
@@ -73,6 +82,34 @@ def _swarm_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "launcher.cli", *args]
 
 
+def largest_put_bytes(sc: Scenario) -> int:
+    """Bytes of the largest message a run of `sc` puts: a robot's sensors (its lidar scan) or
+    the world's truth (every robot's pose), both of a fixed size per scenario."""
+    import numpy as np
+
+    m = sc.mission
+    n = len(m.nrids)
+    big = 2**62  # msgpack's widest integers: an upper bound on every count
+    sensors = SensorsMsg(big, big, 1e9, big, big, np.zeros(m.robot.lidar.beams, np.float32))
+    truth = TruthMsg(big, 1e9, tuple(range(big - n, big)), np.zeros((n, 3)), (True,) * n, big, big)
+    return max(len(encode(sensors)), len(encode(truth)))
+
+
+def transport_args(sc: Scenario, *, secure: bool = False) -> list[str]:
+    """The Zenoh flags that the world and every robot of a local run of `sc` share: loopback
+    only, a 1 s lease, and the low-latency transport when every put fits it
+    (LOW_LATENCY_MAX_PUT_B; a secure run goes through its TLS router instead)."""
+    args = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
+    if uses_low_latency(sc, secure=secure):
+        args.append("--low-latency")
+    return args
+
+
+def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
+    """True when a local run of `sc` uses Zenoh's low-latency transport (`transport_args`)."""
+    return not secure and largest_put_bytes(sc) <= LOW_LATENCY_MAX_PUT_B
+
+
 def run_up(cfg: UpConfig) -> int:
     console = Console(stderr=False)
     sc = cfg.scenario
@@ -81,7 +118,7 @@ def run_up(cfg: UpConfig) -> int:
     out.mkdir(parents=True, exist_ok=True)
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    common = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
+    common = transport_args(sc, secure=cfg.secure)
     secure_run = None
     if cfg.secure:  # certificates and one zenoh config per process, in the run folder
         from launcher.secure import prepare
@@ -126,7 +163,13 @@ def run_up(cfg: UpConfig) -> int:
     old_term = signal.signal(signal.SIGTERM, on_sigint)
     (out / "launcher.json").write_text(
         json.dumps(
-            {"world": world_cmd, "endpoint": endpoint, "secure": secure_run is not None}, indent=2
+            {
+                "world": world_cmd,
+                "endpoint": endpoint,
+                "secure": secure_run is not None,
+                "low_latency": "--low-latency" in common,
+            },
+            indent=2,
         )
         + "\n"
     )
@@ -175,7 +218,12 @@ def run_up(cfg: UpConfig) -> int:
                 mode="client", config_file=launcher_conf, swarm_id=sc.mission.swarm_id
             )
         else:
-            opts = local_options(port, listen=False, swarm_id=sc.mission.swarm_id)
+            opts = local_options(
+                port,
+                listen=False,
+                swarm_id=sc.mission.swarm_id,
+                low_latency=uses_low_latency(sc),
+            )
         with open_session(opts) as session:
 
             def on_truth(sample) -> None:

@@ -68,6 +68,7 @@ class ZenohOptions:
     lease_ms: int | None = None  # [ms] transport/link/tx/lease: liveliness detection time
     multicast: bool | None = None  # scouting/multicast/enabled; None = zenoh default
     multicast_interface: str | None = None  # e.g. "127.0.0.1" for loopback (DESIGN.md §9)
+    low_latency: bool = False  # Zenoh's low-latency unicast transport (LOW_LATENCY_KEYS)
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
@@ -115,6 +116,13 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="IFACE",
         default=None,
         help="interface for multicast scouting (127.0.0.1 for loopback)",
+    )
+    g.add_argument(
+        "--low-latency",
+        action="store_true",
+        default=False,
+        help="Zenoh's low-latency transport, as swarm up runs on one machine (no batching, "
+        "no QoS; puts above LOW_LATENCY_MAX_PUT_B may be lost)",
     )
 
 
@@ -219,6 +227,7 @@ def options_from_args(args: argparse.Namespace) -> ZenohOptions:
         lease_ms=lease_ms,
         multicast=False if no_multicast else None,
         multicast_interface=iface,
+        low_latency=bool(getattr(args, "low_latency", False)),
     )
 
 
@@ -233,17 +242,34 @@ AUTOCONNECT_STRATEGY_KEYS = (
 )
 
 
+# Zenoh's low-latency unicast transport: each put goes out on its own, without the batching
+# and the per-priority queues of the default one (QoS must be off with it). `swarm up` uses it
+# on one machine (docs/decisions.md). A peer without it still talks to one with it.
+LOW_LATENCY_KEYS = (
+    ("transport/unicast/lowlatency", True),
+    ("transport/unicast/qos/enabled", False),
+)
+# It silently lost the first put above ~48 kB (eclipse-zenoh 1.10.2; tests/integration/
+# test_transport.py): a run uses it only while its largest put (a robot's sensors, 4 bytes a
+# lidar beam) stays below this.
+LOW_LATENCY_MAX_PUT_B = 32 * 1024
+
+
 def make_config(opts: ZenohOptions) -> zenoh.Config:
     """zenoh.Config: the config file (if any), then the explicit options on top.
 
     Keys: mode, connect/endpoints, listen/endpoints, scouting/multicast/enabled,
-    scouting/multicast/interface, transport/link/tx/lease [ms]. The autoconnect strategies
-    (AUTOCONNECT_STRATEGY_KEYS) are PEER_DIAL_STRATEGY unless the file sets them.
+    scouting/multicast/interface, transport/link/tx/lease [ms], LOW_LATENCY_KEYS with
+    `low_latency`. The autoconnect strategies (AUTOCONNECT_STRATEGY_KEYS) are
+    PEER_DIAL_STRATEGY unless the file sets them.
     """
     conf = _load_config_file(opts.config_file) if opts.config_file else zenoh.Config()
     for key in AUTOCONNECT_STRATEGY_KEYS:
         if json.loads(conf.get_json(key)) is None:
             conf.insert_json5(key, json.dumps(PEER_DIAL_STRATEGY))
+    if opts.low_latency:
+        for key, value in LOW_LATENCY_KEYS:
+            conf.insert_json5(key, json.dumps(value))
     settings: list[tuple[str, str, object]] = [("mode", "--mode", opts.mode)]
     if opts.connect:
         settings.append(("connect/endpoints", "--connect", list(opts.connect)))
@@ -298,12 +324,19 @@ def local_connect_endpoint(port: int) -> str:
 
 
 def local_options(
-    port: int, *, listen: bool, swarm_id: str = "default", lease_ms: int = 1000
+    port: int,
+    *,
+    listen: bool,
+    swarm_id: str = "default",
+    lease_ms: int = 1000,
+    low_latency: bool = True,
 ) -> ZenohOptions:
     """Options of `swarm up` on one machine (loopback only, no multicast, no router).
 
     The world (`listen=True`) listens on tcp/127.0.0.1:<port>; a robot connects to it and
     listens on an ephemeral loopback port, which gossip scouting hands to the other robots.
+    With `low_latency` (swarm up's choice when its puts are small enough: LOW_LATENCY_MAX_PUT_B)
+    the sessions use Zenoh's low-latency transport.
     """
     endpoint = f"tcp/127.0.0.1:{int(port)}"
     return ZenohOptions(
@@ -313,6 +346,7 @@ def local_options(
         swarm_id=validate_swarm_id(swarm_id),
         lease_ms=lease_ms,
         multicast=False,
+        low_latency=low_latency,
     )
 
 

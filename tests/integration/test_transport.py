@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import queue
 import threading
@@ -10,11 +11,16 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 import zenoh
 
+from launcher.up import largest_put_bytes, transport_args
+from sim_world.scenario import load_scenario
 from swarm.transport import (
     AUTOCONNECT_STRATEGY_KEYS,
     LOCAL_CONNECT_RETRY,
+    LOW_LATENCY_KEYS,
+    LOW_LATENCY_MAX_PUT_B,
     PEER_DIAL_STRATEGY,
     TransportConfigError,
     ZenohOptions,
@@ -54,6 +60,7 @@ def test_flags_become_options() -> None:
                 "--swarm-id", "lab",
                 "--lease-ms", "1000",
                 "--no-multicast",
+                "--low-latency",
             ]
         )
     )  # fmt: skip
@@ -64,7 +71,9 @@ def test_flags_become_options() -> None:
         swarm_id="lab",
         lease_ms=1000,
         multicast=False,
+        low_latency=True,
     )
+    assert options_from_args(parse([])).low_latency is False
 
 
 @pytest.fixture
@@ -152,6 +161,33 @@ def test_peers_dial_only_the_greater_zid_unless_the_file_says_otherwise(tmp_path
     )
 
 
+def test_low_latency_turns_on_zenohs_low_latency_transport_without_qos() -> None:
+    conf = make_config(ZenohOptions(low_latency=True))
+    assert dict(LOW_LATENCY_KEYS) == {
+        "transport/unicast/lowlatency": True,
+        "transport/unicast/qos/enabled": False,
+    }
+    for key, value in LOW_LATENCY_KEYS:
+        assert json.loads(conf.get_json(key)) == value
+    plain = make_config(ZenohOptions())
+    assert json.loads(plain.get_json("transport/unicast/lowlatency")) is False
+
+
+def test_a_local_run_uses_low_latency_only_while_its_puts_fit(tmp_path: Path) -> None:
+    sc = load_scenario("paper-fig16")
+    assert largest_put_bytes(sc) < LOW_LATENCY_MAX_PUT_B
+    assert "--low-latency" in transport_args(sc)
+    assert "--low-latency" not in transport_args(sc, secure=True)  # its TLS router decides
+    # a lidar of 10,000 beams: 40 kB of sensors a tick, too large for it
+    data = yaml.safe_load(Path(sc.path).read_text())
+    data.setdefault("robot", {}).setdefault("lidar", {})["beams"] = 10_000
+    big = tmp_path / "big-lidar.yaml"
+    big.write_text(yaml.safe_dump(data))
+    sc_big = load_scenario(str(big))
+    assert largest_put_bytes(sc_big) > 40_000
+    assert "--low-latency" not in transport_args(sc_big)
+
+
 def test_local_options_are_loopback_peers_without_multicast() -> None:
     world = local_options(7447, listen=True)
     robot = local_options(7447, listen=False, lease_ms=500)
@@ -237,16 +273,45 @@ def links_per_peer(session: zenoh.Session) -> dict[str, int]:
 
 
 @pytest.mark.integration
+@pytest.mark.parametrize(("world_low", "robot_low"), [(True, True), (True, False)])
+def test_low_latency_sessions_carry_the_largest_put_allowed_and_talk_to_plain_ones(
+    world_low: bool, robot_low: bool
+) -> None:
+    """A put of LOW_LATENCY_MAX_PUT_B after small ones arrives (the first put above ~48 kB
+    was lost with the low-latency transport: eclipse-zenoh 1.10.2), and a session without
+    the low-latency transport still talks to one with it."""
+    port = free_tcp_port()
+    got: queue.Queue[int] = queue.Queue()
+    heard = threading.Event()
+    with (
+        open_session(local_options(port, listen=True, low_latency=world_low)) as world,
+        open_session(local_options(port, listen=False, low_latency=robot_low)) as robot,
+    ):
+        robot.declare_subscriber(
+            "swarm/test/big", lambda s: (got.put(len(s.payload.to_bytes())), heard.set())
+        )
+        pub = world.declare_publisher("swarm/test/big")
+        assert put_until(pub, b"small", heard)
+        for size in (1_500, LOW_LATENCY_MAX_PUT_B):
+            pub.put(b"x" * size)
+            while (n := got.get(timeout=TIMEOUT_S)) != size:
+                assert n == len(b"small"), n  # only put_until's leftovers come before
+
+
+@pytest.mark.integration
 def test_each_pair_of_local_peers_shares_one_link() -> None:
     """Robots that learn of each other by gossip dial once, not both at the same moment: two
     links under one Zenoh session carried declarations and data out of order (see
-    PEER_DIAL_STRATEGY). With Zenoh's default every robot pair here had two links."""
+    PEER_DIAL_STRATEGY). With Zenoh's default every robot pair here had two links. (Not the
+    low-latency transport: listing its links in the admin space panics in eclipse-zenoh
+    1.10.2, "there is no reactor running".)"""
     port = free_tcp_port()
+    plain = functools.partial(local_options, port, low_latency=False)
     with (
-        open_session(local_options(port, listen=True)) as world,
-        open_session(local_options(port, listen=False)) as r1,
-        open_session(local_options(port, listen=False)) as r2,
-        open_session(local_options(port, listen=False)) as r3,
+        open_session(plain(listen=True)) as world,
+        open_session(plain(listen=False)) as r1,
+        open_session(plain(listen=False)) as r2,
+        open_session(plain(listen=False)) as r3,
     ):
         robots = (r1, r2, r3)
         heard = [threading.Event() for _ in robots]
