@@ -26,8 +26,8 @@ from typing import Any
 
 # Zenoh's TCP links linger up to 10 s when a peer vanishes (a cut link); with the default two
 # receive threads that can stall every message of the process meanwhile. Four receive threads
-# keep it flowing (measured in tests/lan; see docs/lan.md). Set before zenoh starts its runtime,
-# and only when the user has not chosen otherwise.
+# keep it flowing (measured in tests/lan; see docs/deployment.md). Set before zenoh starts its
+# runtime, and only when the user has not chosen otherwise.
 os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 4))")
 
 import zenoh

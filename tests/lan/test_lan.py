@@ -243,7 +243,7 @@ def test_cut_leader_link_is_detected_within_lease(lab: NetLab, tmp_path: Path, h
 
     # The lockstep world notices at its next tick, which waits <= 0.5 s for robot 1's
     # command; robot 2 sees the token go on its own link to robot 1. Unless zenoh's 10 s
-    # SO_LINGER on the dead socket stalls a process (docs/lan.md): then both come late.
+    # SO_LINGER on the dead socket stalls a process (docs/deployment.md): then both come late.
     prompt = lease_s * 1.25 + 0.5 + 0.25
     timeout = prompt + LINGER_S + 1.0
     t_cut = lab.set_link(robot_hosts[1], up=False)
