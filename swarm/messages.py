@@ -277,6 +277,13 @@ def _as_nrid(v: Any, where: str) -> int:
     return _as_int(v, where, 1, NRID_MAX, "an nRID (integer 1..65535)")
 
 
+# Matrices already decoded, by their columns. A leader republishes its formation state every
+# second and every robot decodes it: validating its two matrices was two thirds of a
+# FormationMsg's ~70 us decode, and these ticks were the slowest of a run.
+_MATRICES: dict[tuple[tuple[Any, ...], ...], FormationMatrix] = {}
+MATRIX_CACHE_SIZE = 64
+
+
 def _as_matrix(v: Any, where: str) -> FormationMatrix:
     cols = _as_list(v, where, MAX_ROBOTS)
     for j, c in enumerate(cols):
@@ -287,10 +294,20 @@ def _as_matrix(v: Any, where: str) -> FormationMatrix:
         _as_int(c[1], f"{w}[1] (leader)", 0, NRID_MAX, "a leader nRID (integer 0..65535)")
         _as_real(c[2], f"{w}[2] (l_d)", 0.0)
         _as_real(c[3], f"{w}[3] (phi_d)")
+    # The checks above fixed every value's type (ints, finite floats): equal keys are equal
+    # matrices, and the matrix is immutable, so one instance serves every copy.
+    key = tuple(tuple(c) for c in cols)
+    known = _MATRICES.get(key)
+    if known is not None:
+        return known
     try:
-        return FormationMatrix.from_columns(cols)
+        matrix = FormationMatrix.from_columns(cols)
     except FormationError as e:
         raise DecodeError(f"{where}: {e}") from None
+    if len(_MATRICES) >= MATRIX_CACHE_SIZE:
+        _MATRICES.pop(next(iter(_MATRICES)))  # the oldest
+    _MATRICES[key] = matrix
+    return matrix
 
 
 def _as_ranges(v: Any, where: str) -> NDArray[np.float32]:

@@ -566,3 +566,38 @@ def test_encode_and_decode_reject_non_message_types() -> None:
 def test_numpy_scalars_encode_like_python_numbers() -> None:
     msg = CmdMsg(np.int64(3), np.int64(1), np.int64(1), np.float32(0.5), np.float64(1.0))
     assert decode(CmdMsg, encode(msg)) == CmdMsg(3, 1, 1, 0.5, 1.0)
+
+
+def test_a_republished_formation_state_reuses_its_decoded_matrices() -> None:
+    ex = EXAMPLES[FormationMsg]
+    first = decode(FormationMsg, encode(ex))
+    heartbeat = decode(FormationMsg, encode(dataclasses.replace(ex, t=1.0)))
+    assert first == ex and heartbeat.t == 1.0
+    assert heartbeat.matrix is first.matrix and heartbeat.nominal is first.matrix
+    other = library_shape("column", 3, 1.3)
+    changed = decode(FormationMsg, encode(dataclasses.replace(ex, matrix=other)))
+    assert changed.matrix == other and changed.matrix is not first.matrix
+
+
+@pytest.mark.parametrize(
+    ("column", "value"),
+    [(0, True), (0, 1.0), (1, True), (2, math.nan), (2, -1.0), (3, math.inf)],
+)
+def test_a_decoded_matrix_does_not_let_a_malformed_copy_through(column: int, value: Any) -> None:
+    """The cache is keyed after the type checks: True == 1 and 1.0 == 1 must still fail."""
+    ex = EXAMPLES[FormationMsg]
+    decode(FormationMsg, encode(ex))  # the valid matrix is known now
+    raw = msgpack.unpackb(encode(ex))
+    raw["matrix"][1][column] = value  # robot 2's column
+    with pytest.raises(DecodeError, match=r"FormationMsg\.matrix"):
+        decode(FormationMsg, msgpack.packb(raw))
+
+
+def test_the_matrix_cache_is_bounded() -> None:
+    from swarm import messages
+
+    ex = EXAMPLES[FormationMsg]
+    for k in range(messages.MATRIX_CACHE_SIZE + 10):
+        m = FormationMatrix.from_columns([[1, 0, 0, 0], [2, 1, 1.0 + k / 100, math.pi]])
+        decode(FormationMsg, encode(dataclasses.replace(ex, matrix=m, nominal=m)))
+    assert len(messages._MATRICES) <= messages.MATRIX_CACHE_SIZE
