@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import random
 import re
 import socket
 from collections.abc import Callable
@@ -350,8 +351,39 @@ def local_options(
     )
 
 
+EPHEMERAL_RANGE_FILE = "/proc/sys/net/ipv4/ip_local_port_range"
+LISTEN_PORT_FLOOR = 10000  # below the ephemeral range, but clear of well-known services
+LISTEN_PORT_TRIES = 50
+
+
+def ephemeral_port_range() -> tuple[int, int] | None:
+    """The ports the kernel hands out for port 0 and outgoing connections (Linux), or None."""
+    try:
+        with open(EPHEMERAL_RANGE_FILE) as f:
+            lo, hi = (int(x) for x in f.read().split())
+    except (OSError, ValueError):
+        return None
+    return lo, hi
+
+
 def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bind to port 0, read it, close)."""
+    """A TCP port on 127.0.0.1 that was free a moment ago, for a process to listen on soon.
+
+    Taken below the kernel's ephemeral range where there is room: a port from that range (port
+    0's answer) could be handed to another process's outgoing connection or `:0` listener
+    before ours binds it, and the world then failed to open its session (seen in `make
+    test`). Falls back to port 0's answer."""
+    rng = ephemeral_port_range()
+    if rng is not None and rng[0] > LISTEN_PORT_FLOOR + 1:
+        pick = random.Random()
+        for _ in range(LISTEN_PORT_TRIES):
+            port = pick.randrange(LISTEN_PORT_FLOOR, rng[0])
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    continue
+                return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])

@@ -6,6 +6,7 @@ import argparse
 import functools
 import json
 import queue
+import socket
 import threading
 import time
 from pathlib import Path
@@ -18,6 +19,7 @@ from launcher.up import largest_put_bytes, transport_args
 from sim_world.scenario import load_scenario
 from swarm.transport import (
     AUTOCONNECT_STRATEGY_KEYS,
+    LISTEN_PORT_FLOOR,
     LOCAL_CONNECT_RETRY,
     LOW_LATENCY_KEYS,
     LOW_LATENCY_MAX_PUT_B,
@@ -25,6 +27,7 @@ from swarm.transport import (
     TransportConfigError,
     ZenohOptions,
     add_zenoh_arguments,
+    ephemeral_port_range,
     free_tcp_port,
     local_connect_endpoint,
     local_options,
@@ -204,8 +207,18 @@ def test_local_options_are_loopback_peers_without_multicast() -> None:
     assert json.loads(conf.get_json("connect/endpoints")) == [local_connect_endpoint(7447)]
 
 
-def test_free_tcp_port_is_a_port() -> None:
-    assert 1024 <= free_tcp_port() <= 65535
+def test_free_tcp_port_is_a_port_below_the_ephemeral_range() -> None:
+    """Below the range the kernel hands to outgoing connections and `:0` listeners, so none
+    of them can take it before the world listens on it."""
+    ports = {free_tcp_port() for _ in range(20)}
+    assert all(1024 <= p <= 65535 for p in ports)
+    rng = ephemeral_port_range()
+    if rng is not None and rng[0] > LISTEN_PORT_FLOOR + 1:
+        assert all(LISTEN_PORT_FLOOR <= p < rng[0] for p in ports), (ports, rng)
+        assert len(ports) > 1  # picked at random: two runs at once rarely meet
+    for p in ports:  # free: a listener may bind it
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.bind(("127.0.0.1", p))
 
 
 # -- real sessions ------------------------------------------------------------------------------
