@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from launcher.procs import available_cpus, cpu_placement  # noqa: E402
-from launcher.up import end_process, spawn, uses_low_latency  # noqa: E402
+from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import DecodeError, FormationMsg, decode  # noqa: E402
@@ -63,8 +63,9 @@ def main() -> int:
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--no-multicast", "--lease-ms", str(LEASE_MS)]
-    if uses_low_latency(load_scenario(scenario_file(tmp))):  # as swarm up runs it
-        common.append("--low-latency")
+    scenario_path = scenario_file(tmp)
+    if uses_low_latency(load_scenario(scenario_path)):  # as swarm up runs it
+        common.append(LOW_LATENCY_FLAG)
     cli = [sys.executable, "-m", "launcher.cli"]
     world_cpu, robot_cpus = cpu_placement(5, available_cpus())  # as swarm up places them
     world = spawn(
@@ -72,7 +73,7 @@ def main() -> int:
             *cli,
             "world",
             "--scenario",
-            str(scenario_file(tmp)),
+            str(scenario_path),
             "--out",
             str(tmp / "run"),
             "--listen",

@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement  # noqa: E402
-from launcher.up import end_process, spawn, uses_low_latency  # noqa: E402
+from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.formation import library_shape  # noqa: E402
 from swarm.transport import free_tcp_port, local_connect_endpoint  # noqa: E402
@@ -59,7 +59,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
     common = ["--no-multicast", "--lease-ms", "1000"]
     scenario_path = scenario(n, seconds, tmp)
     if topology == "peer" and uses_low_latency(load_scenario(scenario_path)):
-        common.append("--low-latency")  # as swarm up runs it
+        common.append(LOW_LATENCY_FLAG)  # as swarm up runs it
     cli = [sys.executable, "-m", "launcher.cli"]
     out = tmp / f"run-{n}-{topology}"
     router = None

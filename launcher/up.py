@@ -95,14 +95,15 @@ def largest_put_bytes(sc: Scenario) -> int:
     return max(len(encode(sensors)), len(encode(truth)))
 
 
+LOW_LATENCY_FLAG = "--low-latency"
+
+
 def transport_args(sc: Scenario, *, secure: bool = False) -> list[str]:
     """The Zenoh flags that the world and every robot of a local run of `sc` share: loopback
     only, a 1 s lease, and the low-latency transport when every put fits it
     (LOW_LATENCY_MAX_PUT_B; a secure run goes through its TLS router instead)."""
     args = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
-    if uses_low_latency(sc, secure=secure):
-        args.append("--low-latency")
-    return args
+    return [*args, LOW_LATENCY_FLAG] if uses_low_latency(sc, secure=secure) else args
 
 
 def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
@@ -167,7 +168,7 @@ def run_up(cfg: UpConfig) -> int:
                 "world": world_cmd,
                 "endpoint": endpoint,
                 "secure": secure_run is not None,
-                "low_latency": "--low-latency" in common,
+                "low_latency": LOW_LATENCY_FLAG in common,
             },
             indent=2,
         )
@@ -222,7 +223,7 @@ def run_up(cfg: UpConfig) -> int:
                 port,
                 listen=False,
                 swarm_id=sc.mission.swarm_id,
-                low_latency=uses_low_latency(sc),
+                low_latency=LOW_LATENCY_FLAG in common,
             )
         with open_session(opts) as session:
 

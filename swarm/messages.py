@@ -18,6 +18,7 @@ swarm.messages.DecodeError: CmdMsg.nrid: expected an nRID (integer 1..65535), go
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -277,11 +278,16 @@ def _as_nrid(v: Any, where: str) -> int:
     return _as_int(v, where, 1, NRID_MAX, "an nRID (integer 1..65535)")
 
 
-# Matrices already decoded, by their columns. A leader republishes its formation state every
-# second and every robot decodes it: validating its two matrices was two thirds of a
-# FormationMsg's ~70 us decode, and these ticks were the slowest of a run.
-_MATRICES: dict[tuple[tuple[Any, ...], ...], FormationMatrix] = {}
 MATRIX_CACHE_SIZE = 64
+
+
+@functools.lru_cache(maxsize=MATRIX_CACHE_SIZE)
+def _matrix_of(columns: tuple[tuple[Any, ...], ...]) -> FormationMatrix:
+    """Matrices already decoded, by their columns. A leader republishes its formation state
+    every second and every robot decodes it: validating its two matrices was two thirds of a
+    FormationMsg's ~70 us decode. Thread-safe (the world decodes on several Zenoh threads);
+    a FormationError is not cached."""
+    return FormationMatrix.from_columns(columns)
 
 
 def _as_matrix(v: Any, where: str) -> FormationMatrix:
@@ -296,18 +302,10 @@ def _as_matrix(v: Any, where: str) -> FormationMatrix:
         _as_real(c[3], f"{w}[3] (phi_d)")
     # The checks above fixed every value's type (ints, finite floats): equal keys are equal
     # matrices, and the matrix is immutable, so one instance serves every copy.
-    key = tuple(tuple(c) for c in cols)
-    known = _MATRICES.get(key)
-    if known is not None:
-        return known
     try:
-        matrix = FormationMatrix.from_columns(cols)
+        return _matrix_of(tuple(tuple(c) for c in cols))
     except FormationError as e:
         raise DecodeError(f"{where}: {e}") from None
-    if len(_MATRICES) >= MATRIX_CACHE_SIZE:
-        _MATRICES.pop(next(iter(_MATRICES)))  # the oldest
-    _MATRICES[key] = matrix
-    return matrix
 
 
 def _as_ranges(v: Any, where: str) -> NDArray[np.float32]:

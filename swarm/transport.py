@@ -375,9 +375,8 @@ def free_tcp_port() -> int:
     test`). Falls back to port 0's answer."""
     rng = ephemeral_port_range()
     if rng is not None and rng[0] > LISTEN_PORT_FLOOR + 1:
-        pick = random.Random()
         for _ in range(LISTEN_PORT_TRIES):
-            port = pick.randrange(LISTEN_PORT_FLOOR, rng[0])
+            port = random.randrange(LISTEN_PORT_FLOOR, rng[0])
             with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
                 try:
                     s.bind(("127.0.0.1", port))

@@ -600,4 +600,4 @@ def test_the_matrix_cache_is_bounded() -> None:
     for k in range(messages.MATRIX_CACHE_SIZE + 10):
         m = FormationMatrix.from_columns([[1, 0, 0, 0], [2, 1, 1.0 + k / 100, math.pi]])
         decode(FormationMsg, encode(dataclasses.replace(ex, matrix=m, nominal=m)))
-    assert len(messages._MATRICES) <= messages.MATRIX_CACHE_SIZE
+    assert messages._matrix_of.cache_info().currsize <= messages.MATRIX_CACHE_SIZE
