@@ -139,6 +139,15 @@ def run_mission(
     return json.loads((out / "report.json").read_text()), stats, wall
 
 
+def recording_tail_s(out: Path) -> float | None:
+    """[s] from the report being written (the mission's end) to the recording's last write:
+    the helper turns the spooled ticks into run.rrd once the run is over."""
+    rrd, report = out / "run.rrd", out / "report.json"
+    if not rrd.exists():
+        return None
+    return max(0.0, rrd.stat().st_mtime - report.stat().st_mtime)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-fig16")
@@ -158,6 +167,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         report, stats, wall = run_mission(args.scenario, out, pin=not args.no_pin)
+        tail_s = recording_tail_s(out)
     floor = ping_pong(args.pings, sensors, cmd)
     n_robots = len(sc.mission.starts)
     tick_s, bare = skeleton_ticks(
@@ -176,6 +186,11 @@ def main() -> int:
         f"sim {report['sim_time']:.1f} s in wall {report['wall_time']:.1f} s "
         f"-> {report['sim_time'] / report['wall_time']:.1f}x real time"
     )
+    if tail_s is not None:
+        print(
+            f"the recording (run.rrd) was finished {tail_s:.1f} s after the mission's end "
+            f"({report['wall_time'] + tail_s:.1f} s of wall in all)"
+        )
     print(
         f"tick round trip (world: sensors out -> last command in), n={rt.get('n')}: "
         f"p50 {rt.get('p50')} ms  p99 {rt.get('p99')} ms  max {rt.get('max')} ms"

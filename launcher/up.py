@@ -255,7 +255,7 @@ def run_up(cfg: UpConfig) -> int:
             events_pub = session.declare_publisher(keys.events)
             schedule = FaultSchedule(list(sc.faults), robots, start_robot, events_pub)
             try:
-                _watch(cfg, console, procs["world"], live, lambda: interrupted)
+                _watch(cfg, console, procs["world"], live, lambda: interrupted, out / "report.json")
             finally:
                 for s in subs:
                     s.undeclare()
@@ -338,8 +338,9 @@ class FaultSchedule:
                 self.events_pub.put(encode(EventMsg(t, "launcher", "fault", text)))
 
 
-def _watch(cfg, console, world, live, interrupted) -> None:
+def _watch(cfg, console, world, live, interrupted, report: Path) -> None:
     sc = cfg.scenario
+    started = time.time()  # a report older than this is an earlier run's, in the same --out
     goal = sc.mission.goal
     progress = Progress(
         TextColumn("[bold]{task.description}"),
@@ -364,7 +365,16 @@ def _watch(cfg, console, world, live, interrupted) -> None:
                     info += f"  goal {math.hypot(goal[0] - p[0], goal[1] - p[1]):5.1f} m"
                 info += f"  σ={formation.sigma}  leader={formation.leader}"
                 info += f"  epoch={formation.epoch}"
+            if _written_since(report, started):  # the world's last step: the recording
+                info += "  writing the recording"
             progress.update(task, completed=min(t, sc.duration_s), info=info)
+
+
+def _written_since(path: Path, since: float) -> bool:
+    try:
+        return path.stat().st_mtime >= since
+    except OSError:
+        return False
 
 
 def print_summary(console: Console, report: dict, out: Path) -> None:

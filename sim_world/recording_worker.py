@@ -5,9 +5,14 @@ Logging one tick into rerun costs the world's main thread about 0.4 ms
 path: the robots wait for the next sensors meanwhile. So the world hands each tick to a child
 process instead, as one pickled frame on a pipe (`TickFrame`: the poses, who is alive, the
 formation state when it changed, the scans the recording shows, the new events), and goes on.
-The child (``python -m sim_world.recording_worker``) runs `RunRecording` under SCHED_IDLE on
-any CPU, so it works in the time the cores would otherwise idle: while the world steps, the
-robots wait, and while the robots compute, the world waits.
+
+The child (``python -m sim_world.recording_worker``) runs under SCHED_IDLE on any CPU. Without
+a live viewer it only copies the frames to an anonymous spool file while the run goes on, and
+imports rerun and turns them into the recording once its input ends (`child_main`): rerun's
+work, ~0.6 ms of CPU a tick, and its threads slowed a lockstep run by a fifth even at
+SCHED_IDLE on a 2-core machine (time the cores seemed to idle was not free:
+docs/decisions.md). With a live viewer
+(`Opening.viewer_url`) it converts every frame as it comes, as the viewer needs.
 
 The pipe never blocks the world. A frame the pipe cannot take now waits in memory, and is
 handed over at the next tick; beyond MAX_PENDING_BYTES, ticks are left out of the recording and
@@ -31,6 +36,7 @@ import signal
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,6 +53,8 @@ log = logging.getLogger("swarm.recording")
 
 MAX_PENDING_BYTES = 64 << 20  # frames held for a child that falls behind; beyond, ticks drop
 CLOSE_TIMEOUT_S = 12.0  # [s] for the child to finish the file (`swarm up` waits 15 s in all)
+CLOSE_S_PER_TICK = 0.005  # [s] more per tick sent: a deferred child converts them all at the end
+SPOOL_CHUNK = 1 << 20  # [bytes] read from the pipe at a time while spooling
 _HEADER = struct.Struct("<I")  # each frame: its length, then the pickle
 _SAME = "same"  # TickFrame.formation: unchanged since the previous frame
 
@@ -98,6 +106,7 @@ class RecordingWorker:
         self._failed = False
         self._closed = False
         self.dropped_ticks = 0
+        self.sent_ticks = 0
 
     @classmethod
     def start(
@@ -163,6 +172,7 @@ class RecordingWorker:
             new_events,
         )
         self._send(frame)
+        self.sent_ticks += 1
 
     def close(self, outcome: str | None = None, events: Sequence[EventMsg] = ()) -> None:
         """Send the outcome, end the input, wait for the child to finish the file (idempotent)."""
@@ -179,10 +189,11 @@ class RecordingWorker:
                 self._fail(err)
         with contextlib.suppress(OSError):  # the child is gone: its exit code says why
             self.proc.stdin.close()  # type: ignore[union-attr]
+        timeout_s = CLOSE_TIMEOUT_S + CLOSE_S_PER_TICK * self.sent_ticks
         try:
-            code = self.proc.wait(timeout=CLOSE_TIMEOUT_S)
+            code = self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            log.error("recording: the writer did not finish in %.0f s; killed", CLOSE_TIMEOUT_S)
+            log.error("recording: the writer did not finish in %.0f s; killed", timeout_s)
             self.proc.kill()
             code = self.proc.wait()
         if code != 0:
@@ -230,6 +241,16 @@ def _read_frame(stream: BinaryIO) -> object | None:
     return pickle.loads(data)
 
 
+def _spool(stream: BinaryIO, spool: BinaryIO) -> None:
+    """Copy `stream` to `spool` until it ends, then rewind `spool`.
+
+    Copying is all the child does while the run goes on: no unpickling, no rerun."""
+    read = getattr(stream, "read1", stream.read)  # what the pipe holds now, up to a chunk
+    while chunk := read(SPOOL_CHUNK):
+        spool.write(chunk)
+    spool.seek(0)
+
+
 def _run_idle() -> None:
     """SCHED_IDLE on every CPU this process may use (Linux; elsewhere nice 19)."""
     if sys.platform.startswith("linux"):
@@ -264,15 +285,29 @@ def child_main(stream: BinaryIO) -> int:
             return 0  # the world ended before it sent anything
         log.error("recording: the first frame is a %s, not an Opening", type(opening).__name__)
         return 2
-    recording = open_recording(
-        opening.scenario,
-        opening.out_dir,
-        all_scans=opening.all_scans,
-        viewer_url=opening.viewer_url,
-    )
-    if recording is None:
-        return 1
-    mission = opening.scenario.mission
+    with contextlib.ExitStack() as stack:
+        frames = stream
+        if opening.viewer_url is None:
+            # Nobody watches live: the frames wait in an anonymous file until the run is over,
+            # and rerun is not even imported meanwhile (its threads cost the run too).
+            frames = stack.enter_context(tempfile.TemporaryFile(dir=opening.out_dir))
+            _spool(stream, frames)
+            _run_normal()
+        recording = open_recording(
+            opening.scenario,
+            opening.out_dir,
+            all_scans=opening.all_scans,
+            viewer_url=opening.viewer_url,
+        )
+        if recording is None:
+            return 1
+        _convert(frames, recording, opening.scenario)
+    return 0
+
+
+def _convert(stream: BinaryIO, recording: Any, scenario: Scenario) -> None:
+    """Frames from `stream` into `recording` up to the Closing or the end; then close it."""
+    mission = scenario.mission
     n, beams = len(mission.nrids), int(mission.robot.lidar.beams)
     no_hit = float(mission.robot.lidar.range_m)
     formation: FormationMsg | None = None
@@ -297,7 +332,6 @@ def child_main(stream: BinaryIO) -> int:
     started = time.monotonic()
     recording.close(outcome, events)
     log.debug("recording closed in %.2f s", time.monotonic() - started)
-    return 0
 
 
 if __name__ == "__main__":

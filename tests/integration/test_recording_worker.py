@@ -8,10 +8,12 @@ Each test drives a real child (``python -m sim_world.recording_worker``) with ti
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,7 @@ from sim_world import recording_worker
 from sim_world.physics import WorldSim
 from sim_world.recording import RRD_NAME
 from sim_world.recording_worker import RecordingWorker
+from swarm.transport import free_tcp_port
 from tests.integration.test_recording import read_recording, with_field
 from tests.support.inprocess import driving_sim
 
@@ -30,6 +33,7 @@ pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 EVENT_TIMEOUT_S = 30.0  # [s] wall clock for a process to reach a state or end
+_HEADER_SIZE = recording_worker._HEADER.size
 
 
 def _sim(name: str = "open-field") -> tuple[WorldSim, object]:
@@ -185,3 +189,86 @@ def test_the_tick_never_waits_for_a_writer_that_falls_behind(
     rows = _robot_rows(tmp_path / RRD_NAME)
     assert len(rows) == sent - worker.dropped_ticks
     assert [r["tick"] for r in rows] == list(range(1, len(rows) + 1))  # the first ones, in order
+
+
+def _spooled_bytes(pid: int, out_dir: Path) -> int | None:
+    """Size of the writer's spool (its anonymous file in `out_dir`), None if it has none."""
+    fd_dir = Path(f"/proc/{pid}/fd")
+    for fd in fd_dir.iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith(str(out_dir)) and target.endswith("(deleted)"):
+            return os.stat(fd).st_size
+    return None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_without_a_viewer_the_writer_spools_every_frame_until_the_run_ends(
+    tmp_path: Path,
+) -> None:
+    """rerun's work waits for the end of the run: meanwhile every byte the world sent after
+    the opening sits in an anonymous file, and the recording is whole after `close`."""
+    sim, sc = _sim()
+    worker = RecordingWorker.start(sc, tmp_path)
+    assert worker is not None
+    try:
+        sent = 0  # bytes after the opening
+        real_send = worker._send
+
+        def counting_send(obj: object) -> None:
+            nonlocal sent
+            real_send(obj)
+            sent += _HEADER_SIZE + len(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+        worker._send = counting_send  # type: ignore[method-assign]
+        for _ in range(25):
+            result = sim.step()
+            worker.tick(sim, None, set(sc.mission.nrids), result.scans)
+        assert sent > 0
+        _wait_until(
+            lambda: _spooled_bytes(worker.proc.pid, tmp_path) == sent and not worker._pending,
+            f"the {sent} bytes sent after the opening in the writer's spool",
+        )
+        worker.close("test over")
+    finally:
+        if worker.proc.poll() is None:
+            worker.proc.kill()
+            worker.proc.wait()
+    assert worker.proc.returncode == 0
+    assert [r["tick"] for r in _robot_rows(tmp_path / RRD_NAME)] == list(range(1, 26))
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("tmp")]  # no leftover
+
+
+def test_with_a_live_viewer_the_writer_converts_frames_as_they_come(tmp_path: Path) -> None:
+    import rerun as rr
+
+    sim, sc = _sim()
+    # a viewer's endpoint on loopback (the stream only owns the server)
+    server = rr.RecordingStream("swarm-test-viewer")
+    url = rr.serve_grpc(grpc_port=free_tcp_port(), recording=server)
+    worker = RecordingWorker.start(sc, tmp_path, viewer_url=url)
+    assert worker is not None
+    try:
+        for _ in range(20):
+            result = sim.step()
+            worker.tick(sim, None, set(sc.mission.nrids), result.scans)
+
+        def in_file() -> bool:
+            try:
+                with warnings.catch_warnings():  # a file being written has no footer yet
+                    warnings.simplefilter("ignore")
+                    return len(_robot_rows(tmp_path / RRD_NAME)) >= 1
+            except Exception:  # the file is being written: not readable yet
+                return False
+
+        _wait_until(in_file, "ticks in run.rrd while the world still sends")
+        assert _spooled_bytes(worker.proc.pid, tmp_path) is None
+        worker.close("test over")
+    finally:
+        if worker.proc.poll() is None:
+            worker.proc.kill()
+            worker.proc.wait()
+    assert worker.proc.returncode == 0
+    assert [r["tick"] for r in _robot_rows(tmp_path / RRD_NAME)] == list(range(1, 21))
