@@ -56,6 +56,19 @@ def _gone(pid: int) -> bool:
     return False
 
 
+def _send_ticks(worker: RecordingWorker, sim: WorldSim, sc, n: int) -> None:
+    """Step `sim` n times and hand each step to `worker`, every robot live."""
+    for _ in range(n):
+        result = sim.step()
+        worker.tick(sim, None, set(sc.mission.nrids), result.scans)
+
+
+def _kill_if_running(worker: RecordingWorker) -> None:
+    if worker.proc.poll() is None:
+        worker.proc.kill()
+        worker.proc.wait()
+
+
 def _robot_rows(rrd: Path) -> list[dict]:
     return with_field(read_recording(rrd)["/world/robots"], "Points2D:positions")
 
@@ -133,15 +146,11 @@ def test_the_writer_runs_idle_and_outlives_the_stop_signals_of_its_group(tmp_pat
         _wait_until(lambda: os.sched_getscheduler(pid) == os.SCHED_IDLE, "SCHED_IDLE")
         for sig in (signal.SIGINT, signal.SIGTERM):
             os.kill(pid, sig)  # what `swarm up` sends the world's process group
-        for _ in range(10):
-            result = sim.step()
-            worker.tick(sim, None, set(sc.mission.nrids), result.scans)
+        _send_ticks(worker, sim, sc, 10)
         assert worker.proc.poll() is None
         worker.close("test over")
     finally:
-        if worker.proc.poll() is None:
-            worker.proc.kill()
-            worker.proc.wait()
+        _kill_if_running(worker)
     assert worker.proc.returncode == 0
     assert len(_robot_rows(tmp_path / RRD_NAME)) == 10
 
@@ -223,9 +232,7 @@ def test_without_a_viewer_the_writer_spools_every_frame_until_the_run_ends(
             sent += _HEADER_SIZE + len(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
 
         worker._send = counting_send  # type: ignore[method-assign]
-        for _ in range(25):
-            result = sim.step()
-            worker.tick(sim, None, set(sc.mission.nrids), result.scans)
+        _send_ticks(worker, sim, sc, 25)
         assert sent > 0
         _wait_until(
             lambda: _spooled_bytes(worker.proc.pid, tmp_path) == sent and not worker._pending,
@@ -233,9 +240,7 @@ def test_without_a_viewer_the_writer_spools_every_frame_until_the_run_ends(
         )
         worker.close("test over")
     finally:
-        if worker.proc.poll() is None:
-            worker.proc.kill()
-            worker.proc.wait()
+        _kill_if_running(worker)
     assert worker.proc.returncode == 0
     assert [r["tick"] for r in _robot_rows(tmp_path / RRD_NAME)] == list(range(1, 26))
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("tmp")]  # no leftover
@@ -251,9 +256,7 @@ def test_with_a_live_viewer_the_writer_converts_frames_as_they_come(tmp_path: Pa
     worker = RecordingWorker.start(sc, tmp_path, viewer_url=url)
     assert worker is not None
     try:
-        for _ in range(20):
-            result = sim.step()
-            worker.tick(sim, None, set(sc.mission.nrids), result.scans)
+        _send_ticks(worker, sim, sc, 20)
 
         def in_file() -> bool:
             try:
@@ -267,8 +270,6 @@ def test_with_a_live_viewer_the_writer_converts_frames_as_they_come(tmp_path: Pa
         assert _spooled_bytes(worker.proc.pid, tmp_path) is None
         worker.close("test over")
     finally:
-        if worker.proc.poll() is None:
-            worker.proc.kill()
-            worker.proc.wait()
+        _kill_if_running(worker)
     assert worker.proc.returncode == 0
     assert [r["tick"] for r in _robot_rows(tmp_path / RRD_NAME)] == list(range(1, 21))
