@@ -242,7 +242,8 @@ class LidarScene:
         that hits nothing within spec.range_m reads spec.range_m. Gaussian noise of std
         spec.noise_m is added to hits only when `rng` is given, then clipped to [0, range_m].
         `maybe_inside` (N,) bool, when the caller knows it: True for at least every origin
-        inside (or on) an obstacle (a superset does not change the ranges, only the work).
+        inside (or on) an obstacle. Only those origins get the exact inside test, so a superset
+        changes the work, never the ranges.
         """
         o = np.asarray(origins, dtype=float).reshape(-1, 2)
         h = np.asarray(headings, dtype=float).reshape(-1)
@@ -263,11 +264,15 @@ class LidarScene:
         seg_grid, circ_grid = self._grids_for(range_m)
 
         if len(self.segments):
-            inside = (
-                self.inside(o)
-                if maybe_inside is None
-                else np.asarray(maybe_inside, dtype=bool).reshape(n_cast)
-            )
+            if maybe_inside is None:
+                inside = self.inside(o)
+            else:
+                # The hint narrows the exact test, it does not replace it: an origin a hair
+                # outside a surface, hinted inside, would read edges facing away from it.
+                hint = np.asarray(maybe_inside, dtype=bool).reshape(n_cast)
+                inside = np.zeros(n_cast, dtype=bool)
+                if hint.any():
+                    inside[hint] = self.inside(o[hint])
             self._cast_segments(o, h, seg_grid, range_m, a0, step, beams, dir_x, dir_y, out, inside)
 
         # static circles and robot bodies share the disc kernel

@@ -243,6 +243,23 @@ def test_a_superset_of_the_origins_inside_changes_no_range(rects, walls, origins
     np.testing.assert_array_equal(plain, hinted)
 
 
+def test_an_origin_a_hair_outside_a_surface_hinted_inside_keeps_its_ranges():
+    """The example hypothesis found: an origin 3e-22 m outside a wall's end, hinted inside,
+    read back-facing edges that `cast` alone skips (0 against 8 m on some beams)."""
+    wall = LineString([(0.0, 0.0), (1.0, 0.0)]).buffer(0.25, cap_style="flat")
+    slant = LineString([(0.0, 0.0), (1.0, 1.0)]).buffer(0.25, cap_style="flat")
+    scene = LidarScene([box(-0.5, 0.5, 0.5, 1.5), wall, wall, slant], [], cell_m=1.5)
+    o = np.array([[0.0, 0.0], [0.0, 0.0], [-2.9108832638690684e-22, 0.0]])
+    h = np.linspace(-3.0, 3.0, len(o))
+    spec = LidarSpec(beams=72, range_m=8.0)
+    me = np.full(len(o), -1)
+    hint = scene.inside(o) | np.array([False, False, True])
+    assert not scene.inside(o)[2]
+    plain = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None)
+    hinted = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None, maybe_inside=hint)
+    np.testing.assert_array_equal(plain, hinted)
+
+
 def test_bad_geometry_is_rejected_with_the_field_named():
     with pytest.raises(ValueError, match=r"circles\[1\]"):
         LidarScene([], [(0, 0, 1), (0, 0, -1)])
