@@ -366,7 +366,7 @@ def _watch(cfg, console, world, live, interrupted, report: Path) -> None:
                 info += f"  σ={formation.sigma}  leader={formation.leader}"
                 info += f"  epoch={formation.epoch}"
             if _written_since(report, started):  # the world's last step: the recording
-                info += "  writing the recording"
+                info += "  writing run.rrd"
             progress.update(task, completed=min(t, sc.duration_s), info=info)
 
 
