@@ -282,12 +282,21 @@ MATRIX_CACHE_SIZE = 64
 
 
 @functools.lru_cache(maxsize=MATRIX_CACHE_SIZE)
-def _matrix_of(columns: tuple[tuple[Any, ...], ...]) -> FormationMatrix:
-    """Matrices already decoded, by their columns. A leader republishes its formation state
+def _matrix_of(key: tuple[tuple[Any, ...], ...]) -> FormationMatrix:
+    """Matrices already decoded, by `_matrix_key`. A leader republishes its formation state
     every second and every robot decodes it: validating its two matrices was two thirds of a
     FormationMsg's ~70 us decode. Thread-safe (the world decodes on several Zenoh threads);
     a FormationError is not cached."""
-    return FormationMatrix.from_columns(columns)
+    return FormationMatrix.from_columns(tuple(k[:4] for k in key))
+
+
+def _matrix_key(cols: list) -> tuple[tuple[Any, ...], ...]:
+    """The columns, with the sign of each float: 0.0 == -0.0 and both hash alike, and a
+    matrix cached with one must not answer for the other (its state would re-encode to
+    other bytes)."""
+    return tuple(
+        (c[0], c[1], c[2], c[3], math.copysign(1.0, c[2]), math.copysign(1.0, c[3])) for c in cols
+    )
 
 
 def _as_matrix(v: Any, where: str) -> FormationMatrix:
@@ -303,7 +312,7 @@ def _as_matrix(v: Any, where: str) -> FormationMatrix:
     # The checks above fixed every value's type (ints, finite floats): equal keys are equal
     # matrices, and the matrix is immutable, so one instance serves every copy.
     try:
-        return _matrix_of(tuple(tuple(c) for c in cols))
+        return _matrix_of(_matrix_key(cols))
     except FormationError as e:
         raise DecodeError(f"{where}: {e}") from None
 

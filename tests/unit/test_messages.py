@@ -593,6 +593,20 @@ def test_a_decoded_matrix_does_not_let_a_malformed_copy_through(column: int, val
         decode(FormationMsg, msgpack.packb(raw))
 
 
+@pytest.mark.parametrize(("row", "column"), [(0, 2), (0, 3), (1, 3)])  # l_d of the root, phi_d
+def test_a_cached_matrix_keeps_the_sign_of_a_zero(row: int, column: int) -> None:
+    """0.0 == -0.0 and they hash alike: a matrix cached with one must not answer for the
+    other, or the decoded state re-encodes to other bytes (hypothesis found it)."""
+    ex = EXAMPLES[FormationMsg]
+    raw = msgpack.unpackb(encode(ex))
+    raw["matrix"][row][column] = 0.0
+    plus = msgpack.packb(raw)
+    raw["matrix"][row][column] = -0.0
+    minus = msgpack.packb(raw)
+    for payload in (plus, minus, plus):
+        assert encode(decode(FormationMsg, payload)) == payload
+
+
 def test_the_matrix_cache_is_bounded() -> None:
     from swarm import messages
 
