@@ -45,6 +45,7 @@ from swarm.messages import (
 from swarm.topology import supersedes
 from swarm.transport import (
     LOW_LATENCY_MAX_PUT_B,
+    LOW_LATENCY_MAX_ROBOTS,
     ZenohOptions,
     free_tcp_port,
     local_connect_endpoint,
@@ -101,14 +102,19 @@ LOW_LATENCY_FLAG = "--low-latency"
 def transport_args(sc: Scenario, *, secure: bool = False) -> list[str]:
     """The Zenoh flags that the world and every robot of a local run of `sc` share: loopback
     only, a 1 s lease, and the low-latency transport when every put fits it
-    (LOW_LATENCY_MAX_PUT_B; a secure run goes through its TLS router instead)."""
+    (LOW_LATENCY_MAX_PUT_B) and the team is small enough for its mesh to form
+    (LOW_LATENCY_MAX_ROBOTS); a secure run goes through its TLS router instead."""
     args = ["--swarm-id", sc.mission.swarm_id, "--no-multicast", "--lease-ms", "1000"]
     return [*args, LOW_LATENCY_FLAG] if uses_low_latency(sc, secure=secure) else args
 
 
 def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
     """True when a local run of `sc` uses Zenoh's low-latency transport (`transport_args`)."""
-    return not secure and largest_put_bytes(sc) <= LOW_LATENCY_MAX_PUT_B
+    return (
+        not secure
+        and largest_put_bytes(sc) <= LOW_LATENCY_MAX_PUT_B
+        and len(sc.mission.starts) <= LOW_LATENCY_MAX_ROBOTS
+    )
 
 
 def run_up(cfg: UpConfig) -> int:

@@ -254,6 +254,10 @@ LOW_LATENCY_KEYS = (
 # test_transport.py): a run uses it only while its largest put (a robot's sensors, 4 bytes a
 # lidar beam) stays below this.
 LOW_LATENCY_MAX_PUT_B = 32 * 1024
+# With it, a mesh of 50 peers on one host never formed (2 of 2 start-ups: 30 robots' tokens
+# unseen after 120 s; benchmarks/bench_scale.py), where the default transport formed it; 10
+# and 25 peers formed with either. A run uses it only up to this many robots.
+LOW_LATENCY_MAX_ROBOTS = 25
 
 
 def make_config(opts: ZenohOptions) -> zenoh.Config:

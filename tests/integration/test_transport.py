@@ -17,12 +17,14 @@ import zenoh
 
 from launcher.up import largest_put_bytes, transport_args
 from sim_world.scenario import load_scenario
+from swarm.formation import library_shape
 from swarm.transport import (
     AUTOCONNECT_STRATEGY_KEYS,
     LISTEN_PORT_FLOOR,
     LOCAL_CONNECT_RETRY,
     LOW_LATENCY_KEYS,
     LOW_LATENCY_MAX_PUT_B,
+    LOW_LATENCY_MAX_ROBOTS,
     PEER_DIAL_STRATEGY,
     TransportConfigError,
     ZenohOptions,
@@ -189,6 +191,26 @@ def test_a_local_run_uses_low_latency_only_while_its_puts_fit(tmp_path: Path) ->
     sc_big = load_scenario(str(big))
     assert largest_put_bytes(sc_big) > 40_000
     assert "--low-latency" not in transport_args(sc_big)
+
+
+@pytest.mark.parametrize(("robots", "low_latency"), [(LOW_LATENCY_MAX_ROBOTS, True), (50, False)])
+def test_a_local_run_uses_low_latency_only_for_a_team_its_mesh_forms_with(
+    tmp_path: Path, robots: int, low_latency: bool
+) -> None:
+    m = library_shape("wedge", robots, 1.3)
+    data = {
+        "name": f"team-{robots}",
+        "dt": 0.1,
+        "duration": 10.0,
+        "formation": {"shape": "wedge", "spacing": 1.3},
+        "robots": [{"nrid": n, "pose": [*map(float, m.slot(n)), 0.0]} for n in m.nrids],
+        "goal": [50.0, 0.0],
+    }
+    path = tmp_path / "team.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    sc = load_scenario(str(path))
+    assert largest_put_bytes(sc) < LOW_LATENCY_MAX_PUT_B  # the size alone would allow it
+    assert ("--low-latency" in transport_args(sc)) is low_latency
 
 
 def test_local_options_are_loopback_peers_without_multicast() -> None:
