@@ -11,8 +11,8 @@ a live viewer it only copies the frames to an anonymous spool file while the run
 imports rerun and turns them into the recording once its input ends (`child_main`): rerun's
 work, ~0.6 ms of CPU a tick, and its threads slowed a lockstep run by a fifth even at
 SCHED_IDLE on a 2-core machine (time the cores seemed to idle was not free:
-docs/decisions.md). With a live viewer
-(`Opening.viewer_url`) it converts every frame as it comes, as the viewer needs.
+docs/decisions.md). With a live viewer (`Opening.viewer_url`) it converts every frame as it
+comes, as the viewer needs.
 
 The pipe never blocks the world. A frame the pipe cannot take now waits in memory, and is
 handed over at the next tick; beyond MAX_PENDING_BYTES, ticks are left out of the recording and
@@ -45,7 +45,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from sim_world.recording import SCAN_EVERY, scanned_robots
+from sim_world.recording import SCAN_EVERY, RunRecording, scanned_robots
 from sim_world.scenario import Scenario
 from swarm.messages import EventMsg, FormationMsg
 
@@ -305,7 +305,7 @@ def child_main(stream: BinaryIO) -> int:
     return 0
 
 
-def _convert(stream: BinaryIO, recording: Any, scenario: Scenario) -> None:
+def _convert(stream: BinaryIO, recording: RunRecording, scenario: Scenario) -> None:
     """Frames from `stream` into `recording` up to the Closing or the end; then close it."""
     mission = scenario.mission
     n, beams = len(mission.nrids), int(mission.robot.lidar.beams)

@@ -15,9 +15,9 @@ import pytest
 import yaml
 import zenoh
 
+from benchmarks.bench_scale import scenario as wedge_scenario
 from launcher.up import largest_put_bytes, transport_args
 from sim_world.scenario import load_scenario
-from swarm.formation import library_shape
 from swarm.transport import (
     AUTOCONNECT_STRATEGY_KEYS,
     LISTEN_PORT_FLOOR,
@@ -197,17 +197,7 @@ def test_a_local_run_uses_low_latency_only_while_its_puts_fit(tmp_path: Path) ->
 def test_a_local_run_uses_low_latency_only_for_a_team_its_mesh_forms_with(
     tmp_path: Path, robots: int, low_latency: bool
 ) -> None:
-    m = library_shape("wedge", robots, 1.3)
-    data = {
-        "name": f"team-{robots}",
-        "dt": 0.1,
-        "duration": 10.0,
-        "formation": {"shape": "wedge", "spacing": 1.3},
-        "robots": [{"nrid": n, "pose": [*map(float, m.slot(n)), 0.0]} for n in m.nrids],
-        "goal": [50.0, 0.0],
-    }
-    path = tmp_path / "team.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    path = wedge_scenario(robots, 10.0, tmp_path)  # bench_scale's open-field wedge
     sc = load_scenario(str(path))
     assert largest_put_bytes(sc) < LOW_LATENCY_MAX_PUT_B  # the size alone would allow it
     assert ("--low-latency" in transport_args(sc)) is low_latency

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from shapely.affinity import rotate
 from shapely.geometry import LineString, Point, Polygon, box
@@ -228,6 +228,16 @@ def test_many_casters_match_one_by_one_and_chunking_changes_nothing(monkeypatch)
     origins=st.lists(st.tuples(coord, coord), min_size=1, max_size=6),
     flags=st.lists(st.booleans(), min_size=6, max_size=6),
 )
+@example(  # found by hypothesis: the last origin is 3e-22 m outside a wall's end, hinted inside
+    rects=[box(-0.5, 0.5, 0.5, 1.5)],
+    walls=[
+        LineString([(0.0, 0.0), (1.0, 0.0)]).buffer(0.25, cap_style="flat"),
+        LineString([(0.0, 0.0), (1.0, 0.0)]).buffer(0.25, cap_style="flat"),
+        LineString([(0.0, 0.0), (1.0, 1.0)]).buffer(0.25, cap_style="flat"),
+    ],
+    origins=[(0.0, 0.0), (0.0, 0.0), (-2.9108832638690684e-22, 0.0)],
+    flags=[False, False, True, False, False, False],
+)
 def test_a_superset_of_the_origins_inside_changes_no_range(rects, walls, origins, flags):
     """`maybe_inside` only saves work: any superset of the truly inside origins (WorldSim
     passes its clearance test) gives the ranges `cast` finds by itself."""
@@ -238,23 +248,6 @@ def test_a_superset_of_the_origins_inside_changes_no_range(rects, walls, origins
     me = np.full(len(o), -1)
     truth = scene.inside(o)
     hint = truth | np.array(flags[: len(o)])
-    plain = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None)
-    hinted = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None, maybe_inside=hint)
-    np.testing.assert_array_equal(plain, hinted)
-
-
-def test_an_origin_a_hair_outside_a_surface_hinted_inside_keeps_its_ranges():
-    """The example hypothesis found: an origin 3e-22 m outside a wall's end, hinted inside,
-    read back-facing edges that `cast` alone skips (0 against 8 m on some beams)."""
-    wall = LineString([(0.0, 0.0), (1.0, 0.0)]).buffer(0.25, cap_style="flat")
-    slant = LineString([(0.0, 0.0), (1.0, 1.0)]).buffer(0.25, cap_style="flat")
-    scene = LidarScene([box(-0.5, 0.5, 0.5, 1.5), wall, wall, slant], [], cell_m=1.5)
-    o = np.array([[0.0, 0.0], [0.0, 0.0], [-2.9108832638690684e-22, 0.0]])
-    h = np.linspace(-3.0, 3.0, len(o))
-    spec = LidarSpec(beams=72, range_m=8.0)
-    me = np.full(len(o), -1)
-    hint = scene.inside(o) | np.array([False, False, True])
-    assert not scene.inside(o)[2]
     plain = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None)
     hinted = scene.cast(o, h, spec, np.empty((0, 2)), 0.2, me, None, maybe_inside=hint)
     np.testing.assert_array_equal(plain, hinted)
