@@ -279,12 +279,15 @@ class ModeState:
 
     applied: the decision the formation flies now (σ = -1 while blocked, with the geometry of
     `held`); held: the last non-blocked decision applied; zone_end: far end of the current
-    narrow zone (world [m]), None in keep.
+    narrow zone (world [m]), None in keep; zone_dir: the path direction [rad] when zone_end
+    last moved, the way the formation crosses the zone (None: not known, as for a leader that
+    took over inside a zone).
     """
 
     applied: Decision
     zone_end: tuple[float, float] | None
     held: Decision
+    zone_dir: float | None = None
 
 
 def initial_mode(
@@ -331,38 +334,57 @@ def step_mode(
     - blocked: applied at once, keeping the held geometry (the formation stops as it is);
     - as tight or tighter: applied at once;
     - looser (a wider formation, or scatter -> keep): applied only when every follower (and
-      the leader) has passed the zone end along path_dir by at least robot_width_m; until then
-      the held decision stays (and leaves a blocked state, so a stopped formation moves on).
+      the leader) has passed the zone end by at least robot_width_m, along path_dir or along
+      the zone's own direction (`ModeState.zone_dir`); until then the held decision stays (and
+      leaves a blocked state, so a stopped formation moves on).
     The zone end is the farthest (along path_dir) waypoint of the non-keep decisions seen since
     the reduction (the leader's position for one without a waypoint); it is cleared on keep.
     Followers are thus past the zone only once the leader has stopped seeing narrow passages.
+    Both directions count because the route may turn after the zone: a robot that left it
+    through its far end, then turned twice with the route, can lie behind the end along the
+    new heading (paper-fig16 after C: west, north, then east); along the zone's direction it
+    is past. And a zone whose end was last moved before a turn is left along the new heading.
     """
     u = np.array([math.cos(path_dir_rad), math.sin(path_dir_rad)])
     lead = np.asarray(leader_xy, dtype=float)
 
-    def farther(a: tuple[float, float] | None, b: tuple[float, float] | None):
-        if a is None or b is None:
-            return a if b is None else b
-        return a if float(np.dot(np.subtract(a, b), u)) >= 0 else b
+    def extended(
+        end: tuple[float, float] | None, here: tuple[float, float]
+    ) -> tuple[tuple[float, float], float | None]:
+        """(zone end, zone direction) once `here` is seen: the farther of the two along u."""
+        if end is None or float(np.dot(np.subtract(here, end), u)) > 0:
+            return here, path_dir_rad
+        return end, state.zone_dir
 
     held = state.held
     here = decision.waypoint if decision.waypoint is not None else (float(lead[0]), float(lead[1]))
     if decision.sigma == BLOCKED:
         applied = replace(decision, matrix=held.matrix, scale=held.scale, shape=held.shape)
-        return ModeState(applied, farther(state.zone_end, here), held)
+        zone, zone_dir = extended(state.zone_end, here)
+        return ModeState(applied, zone, held, zone_dir)
     new_key, held_key = _tightness(decision, robot_width_m), _tightness(held, robot_width_m)
     tighter_or_equal = new_key[0] < held_key[0] - WIDTH_TOL_M or (
         abs(new_key[0] - held_key[0]) <= WIDTH_TOL_M and new_key[1] <= held_key[1]
     )
     if tighter_or_equal:
-        zone = None if decision.sigma == KEEP else farther(state.zone_end, here)
-        return ModeState(decision, zone, decision)
+        if decision.sigma == KEEP:
+            return ModeState(decision, None, decision)
+        zone, zone_dir = extended(state.zone_end, here)
+        return ModeState(decision, zone, decision, zone_dir)
     if state.zone_end is not None:
         # A reduced decision seen while waiting still belongs to the narrow zone: extend it.
-        zone = state.zone_end if decision.sigma == KEEP else farther(state.zone_end, here)
+        zone, zone_dir = (
+            (state.zone_end, state.zone_dir)
+            if decision.sigma == KEEP
+            else extended(state.zone_end, here)
+        )
         end = np.asarray(zone, dtype=float)
+        ways = [u]
+        if zone_dir is not None:
+            ways.append(np.array([math.cos(zone_dir), math.sin(zone_dir)]))
         robots = [lead, *(np.asarray(p, dtype=float) for p in follower_xy.values())]
-        if any(float(np.dot(p - end, u)) < robot_width_m for p in robots):
-            return ModeState(held, zone, held)
-    zone = None if decision.sigma == KEEP else here
-    return ModeState(decision, zone, decision)
+        if any(max(float(np.dot(p - end, w)) for w in ways) < robot_width_m for p in robots):
+            return ModeState(held, zone, held, zone_dir)
+    if decision.sigma == KEEP:
+        return ModeState(decision, None, decision)
+    return ModeState(decision, here, decision, path_dir_rad)

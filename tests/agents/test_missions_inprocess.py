@@ -60,3 +60,25 @@ def test_follower_loss_reforms_and_the_body_is_avoided(tmp_path):
     assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
     assert sorted(run.formation.matrix.nrids) == [1, 2, 4, 5]
     assert rep["leaders"] == [{"t": pytest.approx(0.1), "nrid": 1, "epoch": 1}]
+
+
+def test_the_column_is_released_as_its_last_robot_leaves_the_narrow_passage():
+    """paper-fig16's zone C (x 11 -> 3, going west) is followed by turns north and east. The
+    column must go back to the triangle once its last robot has left C by d_r' (x <= 2), not
+    later: judged along the leader's heading after the turns, the release came only on the
+    north leg's last metre, and in ~1 run in 19 not before the goal (docs/decisions.md)."""
+    sc = load_scenario("paper-fig16")
+    run = InProcessRun(sc)
+    c_end_x, d_r = 3.0, sc.mission.robot.theoretical_width_m
+    was_column = False
+    while run.sim.t < sc.duration_s:
+        run.step()
+        sigma = run.formation.sigma if run.formation is not None else None
+        was_column = was_column or sigma == 2
+        if was_column and sigma == 0:
+            break
+    else:
+        pytest.fail("the column was never released")
+    xs = run.sim.poses[:, 0]
+    assert xs.max() <= c_end_x - d_r + 1e-9, "released before every robot had left C"
+    assert xs.max() >= c_end_x - 2 * d_r, f"released late: every robot was far past C ({xs})"

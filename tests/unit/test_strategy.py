@@ -252,6 +252,77 @@ def test_shrink_applies_at_once_and_restore_waits_for_the_last_follower():
     assert s.applied.sigma == KEEP and s.applied.matrix == TRIANGLE and s.zone_end is None
 
 
+WEST, NORTH, EAST = math.pi, math.pi / 2, 0.0
+
+
+def test_restore_counts_the_way_the_zone_was_crossed_after_the_route_turns():
+    """paper-fig16 after its narrow passage C: the column crosses C going west, the route
+    turns north, then east. Followers that have left C westward are past it, although along
+    the new heading (east) they lie behind its end."""
+    s = initial_mode(TRIANGLE, "triangle", 1.3, D_R)
+    lane = {2: (9.0, 18.0), 3: (10.0, 18.0)}
+    s = step_mode(
+        s,
+        decide(3.0, waypoint=(3.0, 18.0)),
+        leader_xy=(8.0, 18.0),
+        path_dir_rad=WEST,
+        follower_xy=lane,
+        robot_width_m=D_R,
+    )
+    assert s.applied.sigma == HETEROGENEOUS and s.zone_end == (3.0, 18.0)
+    assert s.zone_dir == WEST
+
+    def after_the_turns(last_follower_xy):
+        return step_mode(
+            s,
+            decide(math.inf),
+            leader_xy=(0.5, 25.0),
+            path_dir_rad=EAST,
+            follower_xy={2: (-2.0, 23.0), 3: last_follower_xy},
+            robot_width_m=D_R,
+        )
+
+    # still in the lane, 0.5 m beyond C's end: not past
+    assert after_the_turns((2.5, 18.0)).applied.sigma == HETEROGENEOUS
+    # out of C by more than d_r' westward, on the leg north: restored
+    restored = after_the_turns((-2.0, 18.5))
+    assert restored.applied.sigma == KEEP and restored.zone_end is None
+    assert restored.zone_dir is None
+
+
+def test_the_zone_direction_is_where_the_leader_went_when_the_end_last_moved():
+    s = initial_mode(TRIANGLE, "triangle", 1.3, D_R)
+    s = step_mode(
+        s,
+        decide(4.2, waypoint=(17.0, 13.0)),
+        leader_xy=(17.0, 9.0),
+        path_dir_rad=NORTH,
+        follower_xy={2: (17.0, 7.0)},
+        robot_width_m=D_R,
+    )
+    assert s.zone_end == (17.0, 13.0) and s.zone_dir == NORTH
+    # a reduced passage seen after a turn west extends the zone, and with it its direction
+    s = step_mode(
+        s,
+        decide(1.7, scattered=True, waypoint=(12.0, 18.0)),
+        leader_xy=(16.0, 18.0),
+        path_dir_rad=WEST,
+        follower_xy={2: (17.0, 15.0)},
+        robot_width_m=D_R,
+    )
+    assert s.applied.sigma == ISOMORPHIC and s.zone_end == (12.0, 18.0) and s.zone_dir == WEST
+    # an open way ahead leaves the end, and its direction, where they were
+    s = step_mode(
+        s,
+        decide(math.inf),
+        leader_xy=(13.0, 18.0),
+        path_dir_rad=WEST,
+        follower_xy={2: (15.0, 18.0)},
+        robot_width_m=D_R,
+    )
+    assert s.zone_end == (12.0, 18.0) and s.zone_dir == WEST
+
+
 def test_no_flapping_in_a_jittery_corridor():
     s = initial_mode(TRIANGLE, "triangle", 1.3, D_R)
     followers = {2: (0.0, 1.0), 3: (0.0, -1.0)}
