@@ -34,8 +34,9 @@ services:
     environment: &env
       PYTHONUNBUFFERED: "1"
       # zenoh TCP links linger 10 s on close; more receive threads keep traffic flowing when
-      # a peer's link dies (docs/lan.md).
-      ZENOH_RUNTIME: "(rx: (worker_threads: 4))"
+      # a peer's link dies (docs/deployment.md); acc and net handed over to rx: one thread hop less
+      # per message (swarm/transport.py).
+      ZENOH_RUNTIME: "(rx: (worker_threads: 4), acc: (handover: rx), net: (handover: rx))"
     networks: [swarmnet]
     volumes:
       - runs:/runs
