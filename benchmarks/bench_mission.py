@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from benchmarks._skeleton import skeleton_ticks  # noqa: E402
-from launcher.procs import available_cpus, cpu_placement  # noqa: E402
+from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
 from launcher.up import end_process, spawn, transport_args  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.messages import (  # noqa: E402
@@ -109,6 +109,7 @@ def run_mission(
                 "--listen",
                 endpoint,
                 *common,
+                *sensors_last_args([s.nrid for s in sc.mission.starts], world_cpu, robot_cpus),
             ],
             out.parent / "world.log",
             world_cpu,

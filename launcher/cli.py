@@ -58,6 +58,20 @@ def _positive(value: float, flag: str, what: str) -> float:
     return value
 
 
+def _nrid_list(value: str, flag: str, nrids: Sequence[int]) -> frozenset[int]:
+    """A comma list of the mission's nRIDs ("" is none)."""
+    out = set()
+    for part in filter(None, (p.strip() for p in value.split(","))):
+        try:
+            nrid = int(part)
+        except ValueError:
+            raise UsageError(f"{flag}: expected a comma list of nRIDs, got {value!r}") from None
+        if nrid not in nrids:
+            raise UsageError(f"{flag}: robot {nrid} is not in the mission ({sorted(nrids)})")
+        out.add(nrid)
+    return frozenset(out)
+
+
 def cmd_world(args: argparse.Namespace) -> int:
     from launcher.procs import main_thread_back_to_normal
     from sim_world.world import ResumeError, WorldConfig, read_checkpoint, run_world
@@ -84,6 +98,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     _positive(args.speed, "--speed", "a positive factor")
     _positive(args.startup_timeout, "--startup-timeout", "a positive number of seconds")
     out = _out_dir(args.out) or Path("runs") / scenario.name
+    sensors_last = _nrid_list(args.sensors_last, "--sensors-last", scenario.mission.nrids)
     cfg = WorldConfig(
         scenario=scenario,
         out_dir=out,
@@ -95,6 +110,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         record=not args.no_record,
         record_all_scans=args.record_all_scans,
         viewer_url=args.viewer_url,
+        sensors_last=sensors_last,
         resume=args.resume is not None,
         on_started=main_thread_back_to_normal,  # a no-op unless swarm up asked (launcher.procs)
     )
@@ -248,6 +264,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     world.add_argument(
         "--viewer-url", default=None, metavar="URL", help="also stream to this rerun gRPC proxy"
+    )
+    world.add_argument(
+        "--sensors-last",
+        default="",
+        metavar="NRIDS",
+        help="comma list of robots whose sensors go out after the tick's recording frame "
+        "(swarm up: the robots sharing the world's CPU)",
     )
     _zenoh_args(world)
     world.set_defaults(func=cmd_world)

@@ -51,6 +51,19 @@ def cpu_placement(n_robots: int, cpus: Sequence[int]) -> tuple[int | None, list[
     return cpus[0], [cpus[(i + 1) % len(cpus)] for i in range(n_robots)]
 
 
+def sensors_last_args(
+    nrids: Sequence[int], world_cpu: int | None, robot_cpus: Sequence[int | None]
+) -> list[str]:
+    """`swarm world --sensors-last` for the robots `cpu_placement` put on the world's CPU:
+    their sensors go out after the world's own per-tick work, which they would wait for."""
+    mine = [
+        n
+        for n, c in zip(nrids, robot_cpus, strict=True)
+        if world_cpu is not None and c == world_cpu
+    ]
+    return ["--sensors-last", ",".join(map(str, mine))] if mine else []
+
+
 def pin_from_env() -> None:
     """Pin this process to the CPUs named in SWARM_CPUS (unset or empty: leave it alone), and
     with SWARM_SCHED_BATCH=1 put it under SCHED_BATCH.

@@ -27,7 +27,13 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from launcher.procs import available_cpus, cpu_placement, end_process, spawn
+from launcher.procs import (
+    available_cpus,
+    cpu_placement,
+    end_process,
+    sensors_last_args,
+    spawn,
+)
 from launcher.view import ViewError, start_live_viewer
 from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
@@ -127,18 +133,20 @@ def run_up(cfg: UpConfig) -> int:
     endpoint = f"tcp/127.0.0.1:{port}"
     common = transport_args(sc, secure=cfg.secure)
     secure_run = None
+    nrids = [s.nrid for s in sc.mission.starts]
     if cfg.secure:  # certificates and one zenoh config per process, in the run folder
         from launcher.secure import prepare
 
-        nrids = [s.nrid for s in sc.mission.starts]
         secure_run = prepare(out, nrids, swarm_id=sc.mission.swarm_id, port=port)
         endpoint = secure_run.endpoint  # tls/127.0.0.1:<port>, the router's
         world_zenoh = ["--zenoh-config", str(secure_run.configs["world"])]
     else:
         world_zenoh = ["--listen", endpoint]
+    world_cpu, robot_cpus = cpu_placement(len(nrids), available_cpus() if cfg.pin else ())
     world_cmd = _swarm_cmd(
         "world", "--scenario", str(sc.path), "--out", str(out), *world_zenoh, *common
     )
+    world_cmd += sensors_last_args(nrids, world_cpu, robot_cpus)
     if cfg.seed is not None:
         world_cmd += ["--seed", str(cfg.seed)]
     if cfg.realtime:
@@ -185,8 +193,6 @@ def run_up(cfg: UpConfig) -> int:
             from launcher.secure import start_router
 
             procs["router"] = start_router(secure_run, out / "router.log")
-        nrids = [s.nrid for s in sc.mission.starts]
-        world_cpu, robot_cpus = cpu_placement(len(nrids), available_cpus() if cfg.pin else ())
         cpu_of = dict(zip(nrids, robot_cpus, strict=True))
         procs["world"] = spawn(
             world_cmd, out / "world.log", world_cpu, batch_helpers=world_cpu is not None

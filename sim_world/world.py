@@ -73,6 +73,9 @@ class WorldConfig:
     record: bool = True  # write run.rrd (needs the viz extra) and the plots
     record_all_scans: bool = False  # every robot's lidar hits in the recording, not the leader's
     viewer_url: str | None = None  # also stream the recording to this rerun gRPC proxy
+    # Robots whose sensors go out after the tick's recording frame and truth message, the
+    # others' before (`swarm up`: the robots pinned to the world's CPU; see _publish_tick).
+    sensors_last: frozenset[int] = frozenset()
     # called once the Zenoh session and the recording are open (their threads started)
     on_started: Callable[[], None] | None = None
 
@@ -397,28 +400,15 @@ class WorldProcess:
         blocked_since: float | None = None
         period = dt / max(self.cfg.speed, 1e-6)
         next_wall = time.monotonic()
+        live = self._live()
+        started_at = self._publish_tick(live, scans, dt, mode)
+        self._publish_sensors(live & self.cfg.sensors_last, scans)
+        published_at = time.monotonic()  # every sensors message of the tick is out
         while not self.stop_requested.is_set():
-            tick, t = self.sim.tick, self.sim.t
-            live = self._live()
-            with self.inbox.lock:  # before the sensors go out: an answer may beat us back
-                self.inbox.awaited_tick, self.inbox.awaited = tick, set(live)
-            self._publish.clock(ClockMsg(tick, t, dt, mode))
-            for nrid in live:
-                i = self.index[nrid]
-                self._publish.sensors(
-                    SensorsMsg(
-                        nrid,
-                        tick,
-                        t,
-                        int(self.encoder[i, 0]),
-                        int(self.encoder[i, 1]),
-                        scans[i].astype(np.float32),
-                    )
-                )
-            published_at = time.monotonic()
+            tick = self.sim.tick
             if self.cfg.realtime:
                 next_wall += period
-                if published_at > next_wall:
+                if started_at > next_wall:
                     self.stats["missed_ticks"] += 1  # this tick started after its slot ended
                 self._collect_until(next_wall, tick, live, last_cmd_wall, lockstep=False)
                 now = time.monotonic()
@@ -452,8 +442,35 @@ class WorldProcess:
             with self.inbox.lock:
                 formation = self.inbox.formation
             self.recorder.tick(self.sim, formation, live)
+            self._checkpoint()
+            ending = None
+            if self.recorder.mission_done(self.sim, formation, live):
+                held_since = result.t if held_since is None else held_since
+                if result.t - held_since >= END_HOLD_S:
+                    ending = "goal reached"
+            else:
+                held_since = None
+            if formation is not None and formation.sigma == -1 and formation.stopped:
+                blocked_since = result.t if blocked_since is None else blocked_since
+                if ending is None and result.t - blocked_since >= BLOCKED_HOLD_S:
+                    ending = (
+                        formation.reason
+                        if formation.reason.startswith("blocked")
+                        else (f"blocked: {formation.reason}")
+                    )
+            else:
+                blocked_since = None
+            if ending is None and not live:
+                ending = "all robots lost"
+            if ending is None and result.t >= sc.duration_s:
+                ending = f"duration {sc.duration_s:.0f} s exceeded"
+            stepped_live, live = live, self._live()
+            # The next tick starts here (unless this step was the last), before the recording
+            # frame and the truth message: those only observe, and the robots compute meanwhile.
+            if ending is None:
+                started_at = self._publish_tick(live, scans, dt, mode)
             if self.recording is not None:
-                self.recording.tick(self.sim, formation, live, scans, self.inbox.events)
+                self.recording.tick(self.sim, formation, stepped_live, scans, self.inbox.events)
             self._publish.truth(
                 TruthMsg(
                     result.tick,
@@ -465,28 +482,43 @@ class WorldProcess:
                     int(self.sim.collisions["robot_robot"]),
                 )
             )
-            self._checkpoint()
-            if self.recorder.mission_done(self.sim, formation, live):
-                held_since = result.t if held_since is None else held_since
-                if result.t - held_since >= END_HOLD_S:
-                    return "goal reached"
-            else:
-                held_since = None
-            if formation is not None and formation.sigma == -1 and formation.stopped:
-                blocked_since = result.t if blocked_since is None else blocked_since
-                if result.t - blocked_since >= BLOCKED_HOLD_S:
-                    return (
-                        formation.reason
-                        if formation.reason.startswith("blocked")
-                        else (f"blocked: {formation.reason}")
-                    )
-            else:
-                blocked_since = None
-            if not live:
-                return "all robots lost"
-            if result.t >= sc.duration_s:
-                return f"duration {sc.duration_s:.0f} s exceeded"
+            if ending is not None:
+                return ending
+            self._publish_sensors(live & self.cfg.sensors_last, scans)
+            published_at = time.monotonic()
         return "interrupted"
+
+    def _publish_tick(self, live: set[int], scans: np.ndarray, dt: float, mode: str) -> float:
+        """Start the tick at the world's state: the clock, then the sensors of every live robot
+        not in `sensors_last`; returns when (monotonic) the tick started.
+
+        Called after the checkpoint of that state (a resumed world continues from where the
+        robots' odometry is) and before the tick's recording frame and truth message. The
+        robots of `sensors_last` get theirs after those (`_publish_sensors`): pinned to the
+        world's core, they could not compute before the world waits anyway, and the robots on
+        the other cores start sooner (docs/decisions.md, "A tick starts as soon as its state
+        is checkpointed")."""
+        tick, t = self.sim.tick, self.sim.t
+        with self.inbox.lock:  # before the sensors go out: an answer may beat us back
+            self.inbox.awaited_tick, self.inbox.awaited = tick, set(live)
+        self._publish.clock(ClockMsg(tick, t, dt, mode))
+        self._publish_sensors(live - self.cfg.sensors_last, scans)
+        return time.monotonic()
+
+    def _publish_sensors(self, nrids: set[int], scans: np.ndarray) -> None:
+        tick, t = self.sim.tick, self.sim.t
+        for nrid in sorted(nrids):
+            i = self.index[nrid]
+            self._publish.sensors(
+                SensorsMsg(
+                    nrid,
+                    tick,
+                    t,
+                    int(self.encoder[i, 0]),
+                    int(self.encoder[i, 1]),
+                    scans[i].astype(np.float32),
+                )
+            )
 
     def _note_seq(self, msg: CmdMsg) -> None:
         """Track each robot's command sequence; after a resume, record how far it moved on:

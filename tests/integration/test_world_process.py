@@ -22,7 +22,7 @@ import yaml
 from launcher.up import end_process, spawn
 from swarm.keys import Keys
 from swarm.messages import CmdMsg, SensorsMsg, TruthMsg, decode, encode
-from swarm.transport import free_tcp_port, local_options, open_session
+from swarm.transport import direct, free_tcp_port, local_options, open_session
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
@@ -49,23 +49,31 @@ def _scenario(tmp: Path, duration: float) -> Path:
 
 
 class ScriptedRobots:
-    """Answers sensors for robots 1 and 2: robot 1 drives straight, robot 2 stands still."""
+    """Answers sensors for robots 1 and 2: robot 1 drives straight, robot 2 stands still.
+
+    Its callbacks run where the samples arrive (`direct`), so `arrivals` keeps the order in
+    which the world's messages came over its one link: ("sensors", nRID, tick), ("truth", 0,
+    tick)."""
 
     def __init__(self, session, keys: Keys, answer_robot1_until_tick: int | None = None):
         self.sensors: dict[int, list[SensorsMsg]] = {1: [], 2: []}
         self.truth: list[TruthMsg] = []
+        self.arrivals: list[tuple[str, int, int]] = []
         self.ticks: queue.Queue = queue.Queue()
         self.until = answer_robot1_until_tick
         self.lock = threading.Lock()
         self.pubs = {n: session.declare_publisher(keys.cmd(n)) for n in (1, 2)}
-        self.subs = [session.declare_subscriber(keys.sensors(n), self._on_sensors) for n in (1, 2)]
-        self.subs.append(session.declare_subscriber(keys.truth, self._on_truth))
+        self.subs = [
+            session.declare_subscriber(keys.sensors(n), direct(self._on_sensors)) for n in (1, 2)
+        ]
+        self.subs.append(session.declare_subscriber(keys.truth, direct(self._on_truth)))
         self.tokens = [session.liveliness().declare_token(keys.alive(n)) for n in (1, 2)]
 
     def _on_sensors(self, sample) -> None:
         msg = decode(SensorsMsg, sample.payload.to_bytes())
         with self.lock:
             self.sensors[msg.nrid].append(msg)
+            self.arrivals.append(("sensors", msg.nrid, msg.tick))
         w = W_FORWARD if msg.nrid == 1 else 0.0
         if msg.nrid == 1 and self.until is not None and msg.tick > self.until:
             return  # robot 1's "process" stops answering
@@ -73,8 +81,10 @@ class ScriptedRobots:
         self.ticks.put(msg.tick)
 
     def _on_truth(self, sample) -> None:
+        msg = decode(TruthMsg, sample.payload.to_bytes())
         with self.lock:
-            self.truth.append(decode(TruthMsg, sample.payload.to_bytes()))
+            self.truth.append(msg)
+            self.arrivals.append(("truth", 0, msg.tick))
 
     def close(self) -> None:
         for t in self.tokens:
@@ -139,3 +149,40 @@ def test_realtime_watchdog_stops_a_robot_whose_commands_went_stale(tmp_path):
     assert settled, "the run went on long enough to see the watchdog act"
     assert max(settled) - min(settled) < 1e-9
     assert report["robots"]["1"]["final_pose"][0] == pytest.approx(settled[-1])
+
+
+@pytest.mark.parametrize(
+    ("extra", "after_truth"),
+    [pytest.param([], set(), id="every-robot-first"), (["--sensors-last", "2"], {2})],
+)
+def test_a_tick_starts_before_its_truth_message_except_for_the_sensors_last(
+    tmp_path, extra, after_truth
+):
+    """The world starts the next tick (clock, sensors) as soon as the step is checkpointed,
+    before the recording frame and the truth message of that state; the robots named by
+    --sensors-last (swarm up: those on the world's CPU) get theirs after the truth message."""
+    client, report, _ = _run_world(tmp_path, 2.0, extra, None)
+    assert report["ticks"] == 20
+    where = {event: k for k, event in enumerate(client.arrivals)}
+    truths = [tick for kind, _, tick in client.arrivals if kind == "truth"]
+    assert truths == list(range(1, 21))
+    for tick in range(1, 20):  # states 1..19 each start a tick; the last, 20, ends the run
+        for nrid in (1, 2):
+            late = where[("sensors", nrid, tick)] > where[("truth", 0, tick)]
+            assert late == (nrid in after_truth), (nrid, tick, client.arrivals[:12])
+    # the state that ended the run got its truth message and no sensors
+    assert ("sensors", 1, 20) not in where and ("sensors", 2, 20) not in where
+
+
+def test_sensors_last_must_name_robots_of_the_mission(tmp_path):
+    port = free_tcp_port()
+    cmd = [sys.executable, "-m", "launcher.cli", "world", "--scenario",
+           str(_scenario(tmp_path, 1.0)), "--out", str(tmp_path / "run"), "--listen",
+           f"tcp/127.0.0.1:{port}", "--no-multicast", "--no-record"]  # fmt: skip
+    for value, says in (("2,7", "robot 7 is not in the mission"), ("x", "comma list of nRIDs")):
+        r = subprocess.run(
+            [*cmd, "--sensors-last", value], capture_output=True, text=True, timeout=60
+        )
+        assert r.returncode == 2 and says in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
+    assert not (tmp_path / "run" / "report.json").exists()
