@@ -19,6 +19,7 @@ from launcher.procs import (
     available_cpus,
     cpu_placement,
     end_process,
+    sensors_last_args,
     spawn,
 )
 
@@ -40,6 +41,21 @@ def test_placement_balances_the_processes_over_the_cpus(n_robots: int, cpus: lis
     load = collections.Counter([world, *robots])
     assert set(load) == set(cpus)  # every core is used
     assert max(load.values()) - min(load.values()) <= 1
+
+
+@given(st.integers(1, 60), cpu_sets)
+def test_the_world_sends_last_to_exactly_the_robots_on_its_cpu(
+    n_robots: int, cpus: list[int]
+) -> None:
+    world, robots = cpu_placement(n_robots, cpus)
+    nrids = list(range(1, n_robots + 1))
+    args = sensors_last_args(nrids, world, robots)
+    mine = [n for n, cpu in zip(nrids, robots, strict=True) if world is not None and cpu == world]
+    if not mine:
+        assert args == []
+    else:
+        assert args == ["--sensors-last", ",".join(map(str, mine))]
+        assert len(mine) < n_robots  # the other cores' robots always go first
 
 
 def _child_affinity(tmp_path: Path, cpu: int | None, batch: bool = False) -> str:
