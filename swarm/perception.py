@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
-from shapely.geometry import LineString, Point
+from shapely.geometry import LineString
 
 from swarm.kinematics import Pose2D, pairwise_distances, robot_to_world, world_to_robot
 from swarm.params import LidarSpec
@@ -69,11 +69,20 @@ def _frozen(a: ArrayLike) -> NDArray[np.float64]:
 
 @dataclass(frozen=True, eq=False)
 class Cluster:
-    """One obstacle seen by the lidar: hit points (k, 2) [m] in the world frame, beam order."""
+    """One obstacle seen by the lidar: hit points (k, 2) [m] in the world frame, beam order.
+
+    `whole`: every hit of the obstacle when `points` is only its part inside a window (its
+    extent is the whole obstacle's); None when `points` is all of it."""
 
     points: NDArray[np.float64]
-    extent_m: float  # largest distance between two of its points
     centroid: NDArray[np.float64]  # (2,) [m]
+    whole: NDArray[np.float64] | None = None
+
+    @functools.cached_property
+    def extent_m(self) -> float:
+        """Largest distance between two of the obstacle's points [m]; computed when first
+        asked: most clusters (walls) are judged without it."""
+        return _extent(self.points if self.whole is None else self.whole)
 
     @classmethod
     def of(cls, points: ArrayLike) -> Cluster:
@@ -83,7 +92,7 @@ class Cluster:
         5.0
         """
         p = _frozen(np.reshape(points, (-1, 2)))
-        return cls(points=p, extent_m=_extent(p), centroid=_frozen(p.mean(axis=0)))
+        return cls(points=p, centroid=_frozen(p.mean(axis=0)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,7 +194,7 @@ def _extent(points: NDArray[np.float64]) -> float:
         return 0.0
     if len(points) <= EXTENT_DIRECT_MAX:
         return float(pairwise_distances(points, points).max())
-    hull = shapely.get_coordinates(shapely.MultiPoint(points).convex_hull)
+    hull = shapely.get_coordinates(shapely.convex_hull(shapely.multipoints(points)))
     return float(pairwise_distances(hull, hull).max()) if len(hull) > 1 else 0.0
 
 
@@ -195,7 +204,7 @@ def _path_line(look_ahead_m: float) -> LineString:
 
 
 def _geometry(local: NDArray[np.float64]) -> shapely.Geometry:
-    return Point(local[0]) if len(local) == 1 else LineString(local)
+    return shapely.points(local[0]) if len(local) == 1 else shapely.linestrings(local)
 
 
 def _crossing_x(a: NDArray[np.float64], b: NDArray[np.float64]) -> float | None:
@@ -252,14 +261,14 @@ def measure_passage(
         mask = inside[g]
         if not mask.any():
             continue
-        extent = _extent(pts[g])
+        whole = None if mask.all() else _frozen(pts[g])
         edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
         bounds = [0, *edges.tolist(), len(mask)]
         for lo, hi in itertools.pairwise(bounds):
             if mask[lo]:  # a run of the obstacle's points inside the window
                 rows = g[lo:hi]
                 part = pts[rows]
-                cluster = Cluster(_frozen(part), extent, _frozen(part.mean(axis=0)))
+                cluster = Cluster(_frozen(part), _frozen(part.mean(axis=0)), whole)
                 raw.append((cluster, local[rows], idx[g]))
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
@@ -283,16 +292,18 @@ def measure_passage(
 
     neighbours: list[Passage] = []
     crossing: list[Passage] = []
-    for i in range(len(clusters) - 1):
-        a_l, b_l = np.asarray(shapely.shortest_line(geoms[i], geoms[i + 1]).coords, dtype=float)
-        p = passage(a_l, b_l, (i, i + 1))
-        neighbours.append(p)
-        x = _crossing_x(a_l, b_l)
-        if x is not None and 0 < x < look_ahead_m:
-            crossing.append(p)
+    shapes = np.array(geoms, dtype=object)
+    if len(geoms) > 1:  # every neighbour pair's shortest segment in one call
+        ends = shapely.get_coordinates(shapely.shortest_line(shapes[:-1], shapes[1:]))
+        for i, (a_l, b_l) in enumerate(ends.reshape(-1, 2, 2)):
+            p = passage(a_l, b_l, (i, i + 1))
+            neighbours.append(p)
+            x = _crossing_x(a_l, b_l)
+            if x is not None and 0 < x < look_ahead_m:
+                crossing.append(p)
 
     path_line = _path_line(float(look_ahead_m))
-    straddling = [i for i, g in enumerate(geoms) if g.intersects(path_line)]
+    straddling = np.flatnonzero(shapely.intersects(shapes, path_line)).tolist() if geoms else []
     passable = [p for p in crossing if p.width_m >= robot_width_m]
     on_path = bool(crossing or straddling)
 
