@@ -29,9 +29,8 @@ x-swarm: &swarm
   environment:
     PYTHONUNBUFFERED: "1"
     # zenoh TCP links linger 10 s on close; more receive threads keep traffic flowing when
-    # a link dies (docs/deployment.md); acc and net handed over to rx: one thread hop less per
-    # message (swarm/transport.py).
-    ZENOH_RUNTIME: "(rx: (worker_threads: 4), acc: (handover: rx), net: (handover: rx))"
+    # a link dies (docs/deployment.md).
+    ZENOH_RUNTIME: "(rx: (worker_threads: 4))"
   init: true
   stop_signal: SIGTERM
 

@@ -34,9 +34,8 @@ services:
     environment: &env
       PYTHONUNBUFFERED: "1"
       # zenoh TCP links linger 10 s on close; more receive threads keep traffic flowing when
-      # a peer's link dies (docs/deployment.md); acc and net handed over to rx: one thread hop less
-      # per message (swarm/transport.py).
-      ZENOH_RUNTIME: "(rx: (worker_threads: 4), acc: (handover: rx), net: (handover: rx))"
+      # a peer's link dies (docs/lan.md).
+      ZENOH_RUNTIME: "(rx: (worker_threads: 4))"
     networks: [swarmnet]
     volumes:
       - runs:/runs

@@ -27,17 +27,13 @@ from typing import Any
 
 # Zenoh's TCP links linger up to 10 s when a peer vanishes (a cut link); with the default two
 # receive threads that can stall every message of the process meanwhile. Four receive threads
-# keep it flowing (measured in tests/lan; see docs/deployment.md). The acceptor's and the
-# connector's runtimes are handed over to the receive one, so the links they open are polled
-# by the threads that read them: a message no longer wakes a thread of theirs first, only to
-# wake a receive thread (the bare lockstep tick 0.60 -> 0.54 ms, paper-fig16 +5 %; see
-# docs/decisions.md). Set before zenoh starts its runtime, only when the user has not chosen.
-ZENOH_RUNTIME_DEFAULT = "(rx: (worker_threads: 4), acc: (handover: rx), net: (handover: rx))"
-os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)
+# keep it flowing (measured in tests/lan; see docs/deployment.md). Set before zenoh starts its
+# runtime, and only when the user has not chosen otherwise.
+os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 4))")
 
-import zenoh  # noqa: E402  (after ZENOH_RUNTIME is set)
+import zenoh
 
-from swarm.keys import validate_swarm_id  # noqa: E402
+from swarm.keys import validate_swarm_id
 
 MODES = ("peer", "client", "router")
 LEASE_MS_MIN = 100  # [ms] shorter leases make healthy links time out

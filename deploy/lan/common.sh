@@ -22,7 +22,5 @@ fi
 # receive thread that drops the dead socket blocks for up to 10 s, and with zenoh's default of
 # 2 receive threads two dead links (peers often hold an inbound and an outbound one) stall all
 # traffic of this process for 10 s. More receive threads keep the others flowing (measured in
-# tests/lan: stalls in about half the cuts with 2 threads, none with 4). The acceptor's and
-# connector's runtimes are handed over to the receive one: one thread hop less per message
-# (swarm/transport.py).
-export ZENOH_RUNTIME="${ZENOH_RUNTIME:-(rx: (worker_threads: 4), acc: (handover: rx), net: (handover: rx))}"
+# tests/lan: stalls in about half the cuts with 2 threads, none with 4).
+export ZENOH_RUNTIME="${ZENOH_RUNTIME:-(rx: (worker_threads: 4))}"

@@ -5,11 +5,8 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import os
 import queue
 import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -29,7 +26,6 @@ from swarm.transport import (
     LOW_LATENCY_MAX_PUT_B,
     LOW_LATENCY_MAX_ROBOTS,
     PEER_DIAL_STRATEGY,
-    ZENOH_RUNTIME_DEFAULT,
     TransportConfigError,
     ZenohOptions,
     add_zenoh_arguments,
@@ -248,66 +244,6 @@ def put_until(pub: zenoh.Publisher, payload: bytes, done: threading.Event) -> bo
         if done.wait(0.05):
             return True
     return False
-
-
-# A world and a robot session in a fresh interpreter: one put across, then the names of the
-# process's threads (zenoh names them <runtime>-<n>).
-_THREADS_CHILD = """
-import json, os, threading
-import swarm.transport as t
-port = t.free_tcp_port()
-got = threading.Event()
-with t.open_session(t.local_options(port, listen=True)) as world, t.open_session(
-    t.local_options(port, listen=False)
-) as robot:
-    world.declare_subscriber("swarm/test/robot/1/cmd", lambda s: got.set())
-    pub = robot.declare_publisher("swarm/test/robot/1/cmd")
-    for _ in range(200):
-        pub.put(b"x")
-        if got.wait(0.05):
-            break
-    names = sorted(open(f"/proc/self/task/{n}/comm").read().strip()
-                   for n in os.listdir("/proc/self/task"))
-    print(json.dumps({"delivered": got.is_set(), "threads": names}))
-"""
-
-
-def _zenoh_threads(runtime_env: str | None) -> tuple[bool, list[str]]:
-    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
-    if runtime_env is not None:
-        env["ZENOH_RUNTIME"] = runtime_env
-    out = subprocess.run(
-        [sys.executable, "-c", _THREADS_CHILD],
-        cwd=Path(__file__).resolve().parents[2],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=True,
-    )
-    got = json.loads(out.stdout.strip().splitlines()[-1])
-    return got["delivered"], [n.rsplit("-", 1)[0] for n in got["threads"] if "-" in n]
-
-
-@pytest.mark.integration
-@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
-def test_links_are_read_by_receive_threads_with_no_acceptor_or_connector_thread() -> None:
-    """The handover of ZENOH_RUNTIME_DEFAULT takes effect (a malformed value makes zenoh panic
-    at the first session). The receive runtime's blocking-pool threads are named rx-N like its
-    workers, so the count of four workers cannot be read from the names."""
-    delivered, runtimes = _zenoh_threads(None)
-    assert delivered
-    assert "rx" in runtimes, runtimes
-    assert "acc" not in runtimes and "net" not in runtimes, runtimes
-    assert "worker_threads: 4" in ZENOH_RUNTIME_DEFAULT
-
-
-@pytest.mark.integration
-@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
-def test_a_zenoh_runtime_from_the_environment_is_left_as_it_is() -> None:
-    delivered, runtimes = _zenoh_threads("(rx: (worker_threads: 2))")
-    assert delivered
-    assert "rx" in runtimes and "acc" in runtimes and "net" in runtimes, runtimes
 
 
 @pytest.mark.integration
