@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
-from launcher.procs import available_cpus, cpu_placement  # noqa: E402
+from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
 from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.formation import library_shape  # noqa: E402
@@ -103,6 +103,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
             "--startup-timeout",
             "120",
             *common,
+            *sensors_last_args(load_scenario(scenario_path).mission.nrids, world_cpu, robot_cpus),
         ],
         tmp / f"world-{n}.log",
         world_cpu,

@@ -34,7 +34,7 @@ services:
     environment: &env
       PYTHONUNBUFFERED: "1"
       # zenoh TCP links linger 10 s on close; more receive threads keep traffic flowing when
-      # a peer's link dies (docs/lan.md).
+      # a peer's link dies (docs/deployment.md).
       ZENOH_RUNTIME: "(rx: (worker_threads: 4))"
     networks: [swarmnet]
     volumes:

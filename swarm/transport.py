@@ -256,8 +256,10 @@ LOW_LATENCY_KEYS = (
 LOW_LATENCY_MAX_PUT_B = 32 * 1024
 # With it, a mesh of 50 peers on one host never formed (2 of 2 start-ups: 30 robots' tokens
 # unseen after 120 s; benchmarks/bench_scale.py), where the default transport formed it; 10
-# and 25 peers formed with either. A run uses it only up to this many robots.
-LOW_LATENCY_MAX_ROBOTS = 25
+# and 25 peers formed with either then; later 25 peers failed to come up in 1 of 6 start-ups
+# with it (two robots' tokens never seen), and in 0 of 4 with the default transport. A run
+# uses it only up to this many robots.
+LOW_LATENCY_MAX_ROBOTS = 10
 
 
 def make_config(opts: ZenohOptions) -> zenoh.Config:

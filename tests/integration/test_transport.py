@@ -193,7 +193,10 @@ def test_a_local_run_uses_low_latency_only_while_its_puts_fit(tmp_path: Path) ->
     assert "--low-latency" not in transport_args(sc_big)
 
 
-@pytest.mark.parametrize(("robots", "low_latency"), [(LOW_LATENCY_MAX_ROBOTS, True), (50, False)])
+@pytest.mark.parametrize(
+    ("robots", "low_latency"),
+    [(5, True), (LOW_LATENCY_MAX_ROBOTS, True), (25, False), (50, False)],
+)
 def test_a_local_run_uses_low_latency_only_for_a_team_its_mesh_forms_with(
     tmp_path: Path, robots: int, low_latency: bool
 ) -> None:
