@@ -362,7 +362,9 @@ class LidarScene:
             flat = rows[p] * beams + beam
             dx, dy = dir_x[flat], dir_y[flat]
             g = pw[p]
-            with np.errstate(divide="ignore", invalid="ignore"):
+            # A ray (nearly) parallel to an edge divides by ~0: the inf or NaN it gives fails
+            # the hit test below, which is the right answer, so numpy need not warn.
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 denom = dx * g[:, 3] - dy * g[:, 2]  # cross(d, e)
                 t = pcwe[p] / denom
                 uu = (g[:, 0] * dy - g[:, 1] * dx) / denom  # cross(w, d) / cross(d, e)
