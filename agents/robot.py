@@ -405,15 +405,17 @@ class RobotProcess:
                 handle(sample)
 
     def _report_rejected(self, events_pub, t: float, *, final: bool = False) -> None:
-        """Publish the counters (an EventMsg of kind "rejected") if they changed."""
+        """Publish the counters (an EventMsg of kind "rejected") if they changed; `final`
+        (at exit) also logs them, changed or not, when there are any: the log is the robot's
+        own record, where an event on a flooded key may be lost on the way to the world."""
         with self.inbox.lock:
-            if not self.inbox.counter.changed:
-                return
+            changed = self.inbox.counter.changed
             counts = self.inbox.counter.snapshot()
         text = json.dumps(counts, sort_keys=True, separators=(",", ":"))
-        if final:
+        if final and counts:
             log.warning("robot %d rejected messages: %s", self.nrid, text)
-        events_pub.put(encode(EventMsg(t, f"robot/{self.nrid}", "rejected", text)))
+        if changed:
+            events_pub.put(encode(EventMsg(t, f"robot/{self.nrid}", "rejected", text)))
 
     def _await_peers(self, mission: Mission) -> None:
         """Wait (bounded) until the other robots' tokens are visible: the peer mesh forms by
