@@ -410,6 +410,8 @@ class RobotProcess:
         own record, where an event on a flooded key may be lost on the way to the world."""
         with self.inbox.lock:
             changed = self.inbox.counter.changed
+            if not (changed or final):
+                return
             counts = self.inbox.counter.snapshot()
         text = json.dumps(counts, sort_keys=True, separators=(",", ":"))
         if final and counts:

@@ -109,7 +109,7 @@ def run_mission(
                 "--listen",
                 endpoint,
                 *common,
-                *sensors_last_args([s.nrid for s in sc.mission.starts], world_cpu, robot_cpus),
+                *sensors_last_args(sc.mission.nrids, world_cpu, robot_cpus),
             ],
             out.parent / "world.log",
             world_cpu,

@@ -58,7 +58,8 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
     world_cpu, robot_cpus = cpu_placement(n, available_cpus() if pin else ())
     common = ["--no-multicast", "--lease-ms", "1000"]
     scenario_path = scenario(n, seconds, tmp)
-    if topology == "peer" and uses_low_latency(load_scenario(scenario_path)):
+    sc = load_scenario(scenario_path)
+    if topology == "peer" and uses_low_latency(sc):
         common.append(LOW_LATENCY_FLAG)  # as swarm up runs it
     cli = [sys.executable, "-m", "launcher.cli"]
     out = tmp / f"run-{n}-{topology}"
@@ -103,7 +104,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
             "--startup-timeout",
             "120",
             *common,
-            *sensors_last_args(load_scenario(scenario_path).mission.nrids, world_cpu, robot_cpus),
+            *sensors_last_args(sc.mission.nrids, world_cpu, robot_cpus),
         ],
         tmp / f"world-{n}.log",
         world_cpu,

@@ -303,7 +303,7 @@ def measure_passage(
                 crossing.append(p)
 
     path_line = _path_line(float(look_ahead_m))
-    straddling = np.flatnonzero(shapely.intersects(shapes, path_line)).tolist() if geoms else []
+    straddling = np.flatnonzero(shapely.intersects(shapes, path_line)).tolist()
     passable = [p for p in crossing if p.width_m >= robot_width_m]
     on_path = bool(crossing or straddling)
 
