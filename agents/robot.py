@@ -146,6 +146,66 @@ def lowest_priority() -> None:
             log.info("planner priority unchanged: %s", err)
 
 
+class TickHandOff:
+    """Runs each tick on the thread that brought its sensors (a Zenoh thread), one at a time.
+
+    Handing the sensors to a thread of our own cost the tick a wake-up and a GIL hand-over on
+    its critical path (docs/decisions.md, "A tick runs where its sensors arrive"). Sensors that
+    come while a tick is under way, on whichever thread, wait in `newest` (only the newest:
+    in realtime a robot acts on the latest state) and the thread of that tick runs them when
+    it is done: every holder of `lock` calls `pump` after releasing it. Sensors for which
+    `must_wait()` holds (the robot was away: it must ask for the formation state first, a
+    blocking query that must not run on a Zenoh thread) go to `to_main` instead. An exception
+    of a tick here goes to `on_error`, which must end the process: it would otherwise be lost
+    in Zenoh's callback.
+    """
+
+    def __init__(
+        self,
+        tick: Callable[[SensorsMsg], None],
+        must_wait: Callable[[], bool],
+        to_main: Callable[[SensorsMsg], None],
+        on_error: Callable[[BaseException], None],
+        stopped: Callable[[], bool],
+    ) -> None:
+        self.lock = threading.Lock()
+        self._tick, self._must_wait, self._to_main = tick, must_wait, to_main
+        self._on_error, self._stopped = on_error, stopped
+        self._newest: SensorsMsg | None = None
+
+    def offer(self, sensors: SensorsMsg) -> None:
+        """New sensors, on the thread that received them: tick now, or leave them."""
+        self._newest = sensors
+        self.pump()
+
+    def take_newest(self, than: SensorsMsg) -> SensorsMsg:
+        """`than`, or the sensors left here if they are newer (lock held); none are left."""
+        left, self._newest = self._newest, None
+        return left if left is not None and left.tick > than.tick else than
+
+    def run_left(self) -> None:
+        """The ticks of the sensors left here (lock held)."""
+        while (sensors := self._newest) is not None and not self._stopped():
+            self._newest = None
+            if self._must_wait():
+                self._to_main(sensors)
+                return
+            self._tick(sensors)
+
+    def pump(self) -> None:
+        """Run the sensors left here unless a tick is under way (its thread then does)."""
+        while self._newest is not None and not self._stopped():
+            if not self.lock.acquire(blocking=False):
+                return
+            try:
+                self.run_left()
+            except BaseException as err:  # handed on to on_error, never swallowed
+                self._on_error(err)
+                return
+            finally:
+                self.lock.release()
+
+
 class RobotError(RuntimeError):
     """A robot cannot start (for example, no world answered); exit code 1."""
 
@@ -292,6 +352,10 @@ class RobotProcess:
         self.mission_timeout_s = mission_timeout_s
         self._mailboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
         self._poses: PoseMailboxes | None = None
+        # Once the main loop has run its first tick: the tick on the thread that brings the
+        # sensors (`_on_sensors`); before, and after the loop, the sensors wait in the queue.
+        self._tick_here: Callable[[SensorsMsg], None] | None = None
+        self._tick_error: BaseException | None = None
         # set up in run(), once the mission is known, before any subscriber is declared
         self.pose_guard: PoseGuard
         self.sensors_guard: SensorsGuard
@@ -317,6 +381,10 @@ class RobotProcess:
             why = self.sensors_guard.check(msg, time.monotonic())
         if why is not None:
             self.inbox.reject(why, f"sensors nRID {msg.nrid} tick {msg.tick} t {msg.t}")
+            return
+        tick_here = self._tick_here
+        if tick_here is not None:
+            tick_here(msg)
             return
         if self.inbox.sensors.qsize() >= SENSORS_QUEUE:
             self.inbox.reject("sensors_queue_full", "sensor queue full")
@@ -532,72 +600,105 @@ class RobotProcess:
                     self._report_rejected(events_pub, t)
 
             planner = Planner(f"planner-{me}")
+
+            def must_ask_first() -> bool:
+                """A long silence (frozen, or cut off): the swarm may have moved on without
+                us, so the formation state in force is asked for before acting."""
+                return time.monotonic() - last_step_wall > RESUME_GAP_S and (
+                    brain.formation is not None
+                )
+
+            def tick(sensors: SensorsMsg, *, may_ask: bool) -> None:
+                """One tick: the brain's act on `sensors`, the pose and the command out, then
+                the after-command work (on the planner thread for a leader)."""
+                nonlocal t, last_step_wall, grace_until, last_report_t
+                planner.wait(needed=True)  # the last tick's plan steers this one
+                self._drain()
+                with self.inbox.lock:
+                    incoming, self.inbox.formations = self.inbox.formations, []
+                    peers = dict(self.inbox.peers)
+                    alive = set(self.inbox.alive)
+                    now = time.monotonic()
+                    ages = {n: now - seen for n, seen in self.inbox.heard.items()}
+                for f in incoming:
+                    brain.offer_formation(f)
+                if may_ask and must_ask_first():
+                    # The world answers too, being connected to everyone.
+                    for f in self._query_formation(session):
+                        brain.offer_formation(f)
+                    # Our peers' poses are old because *we* were away: until fresh ones
+                    # arrive, robots whose token is up count as live, or we would take the
+                    # lead from a leader we simply have not heard since.
+                    grace_until = time.monotonic() + RESUME_GRACE_S
+                if time.monotonic() < grace_until:
+                    ages = dict.fromkeys(ages, 0.0)
+                out = brain.act(sensors, peers, alive, ages)
+                last_step_wall = time.monotonic()
+                if brain.next_in_line and not preloaded.is_set():
+                    preload = threading.Thread(target=_preload_leading, args=(preloaded,))
+                    preload.daemon = True
+                    preload.start()
+                t = sensors.t
+                with self.inbox.lock:
+                    obeyed = brain.formation
+                    self.inbox.obeyed_epoch = obeyed.epoch if obeyed is not None else 0
+                    now_t = self.inbox.now_t
+                    self.inbox.now_t = t if now_t is None else max(now_t, t)
+                # The pose before the command: the peers need it before the next tick.
+                source = zenoh.SourceInfo(pose_pub_id, out.pose.seq & 0xFFFFFFFF)  # u32
+                pose_pub.put(encode(out.pose), source_info=source)
+                cmd_pub.put(encode(CmdMsg(me, out.pose.seq, sensors.tick, *out.wheels)))
+                report_due = t - last_report_t >= REJECT_REPORT_S
+                if report_due:
+                    last_report_t = t
+                work = functools.partial(after_command, out, t, report_due)
+                if brain.plan_owed:  # the leader: at low priority (see Planner)
+                    planner.submit(work)
+                else:
+                    work()
+
+            def tick_failed(err: BaseException) -> None:
+                self._tick_error = err
+                self.request_stop()
+
+            hand_off = TickHandOff(
+                functools.partial(tick, may_ask=False),
+                must_ask_first,
+                self.inbox.sensors.put,
+                tick_failed,
+                self.stop.is_set,
+            )
+
             try:
                 while not self.stop.is_set():
                     try:
                         sensors = self.inbox.sensors.get(timeout=IDLE_DRAIN_S)
                     except queue.Empty:
                         sensors = None
-                    if sensors is None:  # no sensors, or a stop's wake-up
-                        planner.wait()  # it changes the mailboxes: over before a drain
-                        self._drain()
-                        continue
-                    planner.wait(needed=True)  # the last tick's plan steers this one
-                    while not self.inbox.sensors.empty():  # realtime: act on the newest
-                        try:
-                            newer = self.inbox.sensors.get_nowait()
-                        except queue.Empty:
-                            break
-                        if newer is not None:
-                            sensors = newer
-                    self._drain()
-                    with self.inbox.lock:
-                        incoming, self.inbox.formations = self.inbox.formations, []
-                        peers = dict(self.inbox.peers)
-                        alive = set(self.inbox.alive)
-                        now = time.monotonic()
-                        ages = {n: now - seen for n, seen in self.inbox.heard.items()}
-                    for f in incoming:
-                        brain.offer_formation(f)
-                    gap = time.monotonic() - last_step_wall
-                    if gap > RESUME_GAP_S and brain.formation is not None:
-                        # A long silence (frozen, or cut off): the swarm may have moved on
-                        # without us. Ask for the formation state in force before acting on an
-                        # old one; the world answers too, being connected to everyone.
-                        for f in self._query_formation(session):
-                            brain.offer_formation(f)
-                        # Our peers' poses are old because *we* were away: until fresh ones
-                        # arrive, robots whose token is up count as live, or we would take
-                        # the lead from a leader we simply have not heard since.
-                        grace_until = time.monotonic() + RESUME_GRACE_S
-                    if time.monotonic() < grace_until:
-                        ages = dict.fromkeys(ages, 0.0)
-                    out = brain.act(sensors, peers, alive, ages)
-                    last_step_wall = time.monotonic()
-                    if brain.next_in_line and not preloaded.is_set():
-                        threading.Thread(
-                            target=_preload_leading, args=(preloaded,), daemon=True
-                        ).start()
-                    t = sensors.t
-                    with self.inbox.lock:
-                        obeyed = brain.formation
-                        self.inbox.obeyed_epoch = obeyed.epoch if obeyed is not None else 0
-                        now_t = self.inbox.now_t
-                        self.inbox.now_t = t if now_t is None else max(now_t, t)
-                    # The pose before the command: the peers need it before the next tick.
-                    source = zenoh.SourceInfo(pose_pub_id, out.pose.seq & 0xFFFFFFFF)  # u32
-                    pose_pub.put(encode(out.pose), source_info=source)
-                    cmd_pub.put(encode(CmdMsg(me, out.pose.seq, sensors.tick, *out.wheels)))
-                    report_due = t - last_report_t >= REJECT_REPORT_S
-                    if report_due:
-                        last_report_t = t
-                    work = functools.partial(after_command, out, t, report_due)
-                    if brain.plan_owed:  # the leader: at low priority (see Planner)
-                        planner.submit(work)
-                    else:
-                        work()
+                    with hand_off.lock:
+                        if sensors is None:  # no sensors, or a stop's wake-up
+                            if time.monotonic() - last_step_wall >= IDLE_DRAIN_S:
+                                planner.wait()  # it changes the mailboxes: over before a drain
+                                self._drain()
+                        else:
+                            while not self.inbox.sensors.empty():  # realtime: the newest
+                                try:
+                                    newer = self.inbox.sensors.get_nowait()
+                                except queue.Empty:
+                                    break
+                                if newer is not None:
+                                    sensors = newer
+                            tick(hand_off.take_newest(sensors), may_ask=True)
+                            # From now on the tick runs on the thread its sensors come on.
+                            self._tick_here = hand_off.offer
+                        hand_off.run_left()
+                    hand_off.pump()
+                if self._tick_error is not None:
+                    raise self._tick_error
             finally:
-                planner.close()
+                self._tick_here = None  # later sensors wait in the queue, never handled
+                with hand_off.lock:  # a tick under way on a Zenoh thread ends first
+                    planner.close()
                 self._report_rejected(events_pub, t, final=True)
                 token.undeclare()
                 for ent in entities:

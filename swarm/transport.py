@@ -398,7 +398,8 @@ def direct(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback:
     """A callback run on the Zenoh thread that received the message.
 
     zenoh-python's default hands every sample to a Python thread of its own first (one more
-    wake-up and GIL hand-off per message); our callbacks only decode, check and enqueue, so
-    they can run where the message arrives. Never block in one.
+    wake-up and GIL hand-off per message). Our callbacks decode, check and enqueue, except a
+    robot's sensors, whose callback runs the robot's whole tick (`agents.robot.TickHandOff`).
+    Never wait in one for another message: the link it came on is not read meanwhile.
     """
     return zenoh.handlers.Callback(callback, indirect=False)
