@@ -36,8 +36,8 @@ from swarm.keys import Keys  # noqa: E402
 from swarm.messages import DecodeError, FormationMsg, decode  # noqa: E402
 from swarm.transport import (  # noqa: E402
     free_tcp_port,
-    local_connect_endpoint,
     local_options,
+    local_robot_args,
     open_session,
 )
 
@@ -87,12 +87,12 @@ def main() -> int:
     )
     robots = {}
 
-    robot_at = local_connect_endpoint(port)
+    robot_at = local_robot_args(port)
 
     def start(nrid: int) -> None:
         cpu = robot_cpus[nrid - 1]
         robots[nrid] = spawn(
-            [*cli, "robot", "--nrid", str(nrid), "--connect", robot_at, *common],
+            [*cli, "robot", "--nrid", str(nrid), *robot_at, *common],
             tmp / f"robot{nrid}-{time.monotonic_ns()}.log",
             cpu,
             batch=cpu is not None,

@@ -37,7 +37,7 @@ from swarm.messages import (  # noqa: E402
     SensorsMsg,
     encode,
 )
-from swarm.transport import free_tcp_port, local_connect_endpoint  # noqa: E402
+from swarm.transport import free_tcp_port, local_robot_args  # noqa: E402
 
 PONG = r"""
 import sys, zenoh
@@ -116,10 +116,10 @@ def run_mission(
             batch_helpers=world_cpu is not None,
         )
     }
-    robot_at = local_connect_endpoint(port)
+    robot_at = local_robot_args(port)
     for s, cpu in zip(sc.mission.starts, robot_cpus, strict=True):
         procs[f"robot{s.nrid}"] = spawn(
-            [*cli, "robot", "--nrid", str(s.nrid), "--connect", robot_at, *common],
+            [*cli, "robot", "--nrid", str(s.nrid), *robot_at, *common],
             out.parent / f"robot{s.nrid}.log",
             cpu,
             batch=cpu is not None,

@@ -28,7 +28,7 @@ from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # n
 from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.formation import library_shape  # noqa: E402
-from swarm.transport import free_tcp_port, local_connect_endpoint  # noqa: E402
+from swarm.transport import free_tcp_port, local_connect_endpoint, local_robot_args  # noqa: E402
 
 
 def scenario(n: int, seconds: float, tmp: Path) -> Path:
@@ -69,8 +69,10 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
         router = spawn([*cli, "router", "--listen", endpoint, *common], tmp / f"router-{n}.log")
         common = [*common, "--mode", "client"]
         world_at = ["--connect", endpoint]
+        robot_at = ["--connect", local_connect_endpoint(port)]  # a client listens nowhere
     else:
         world_at = ["--listen", endpoint]
+        robot_at = local_robot_args(port)  # as swarm up runs them: loopback only
     robots = [
         spawn(
             [
@@ -78,8 +80,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
                 "robot",
                 "--nrid",
                 str(k),
-                "--connect",
-                local_connect_endpoint(port),
+                *robot_at,
                 *common,
                 "--mission-timeout",
                 "120",

@@ -54,8 +54,8 @@ from swarm.transport import (
     LOW_LATENCY_MAX_ROBOTS,
     ZenohOptions,
     free_tcp_port,
-    local_connect_endpoint,
     local_options,
+    local_robot_args,
     open_session,
 )
 
@@ -208,7 +208,7 @@ def run_up(cfg: UpConfig) -> int:
             if secure_run is not None:
                 robot_zenoh = ["--zenoh-config", str(secure_run.robot(nrid))]
             else:
-                robot_zenoh = ["--connect", local_connect_endpoint(port)]
+                robot_zenoh = local_robot_args(port)
             old = robots.get(nrid)
             if old is not None:
                 end_process(old, grace_s=1.0)  # a restart replaces the old process

@@ -330,6 +330,20 @@ def local_connect_endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{int(port)}#{LOCAL_CONNECT_RETRY}"
 
 
+LOCAL_LISTEN = "tcp/127.0.0.1:0"  # a local robot's own endpoint: loopback, any free port
+
+
+def local_robot_args(port: int) -> list[str]:
+    """The Zenoh flags of `swarm robot` in a local run whose world listens on `port`: connect
+    to it, and listen on loopback only.
+
+    Without `--listen` a peer takes Zenoh's default, ``tcp/[::]:0``: it listens on every
+    interface of the host, and gossip hands all of its addresses to the other peers, which
+    then link to it over the host's external ones (seen in the robots' Zenoh log).
+    """
+    return ["--connect", local_connect_endpoint(port), "--listen", LOCAL_LISTEN]
+
+
 def local_options(
     port: int,
     *,
@@ -349,7 +363,7 @@ def local_options(
     return ZenohOptions(
         mode="peer",
         connect=() if listen else (local_connect_endpoint(port),),
-        listen=(endpoint,) if listen else ("tcp/127.0.0.1:0",),
+        listen=(endpoint,) if listen else (LOCAL_LISTEN,),
         swarm_id=validate_swarm_id(swarm_id),
         lease_ms=lease_ms,
         multicast=False,
