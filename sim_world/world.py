@@ -137,6 +137,7 @@ class WorldProcess:
         self.resumed: list[dict] = []
         self._seq_at_resume: dict[int, int] | None = None
         self._answered: set[int] = set()
+        self._applied_tick: dict[int, int] = {}  # nRID -> tick of its command last applied
         self._checkpoint_file: CheckpointFile | None = None
         self._ck_cache = _CheckpointCache()
         self._history_log: HistoryLog | None = None
@@ -549,10 +550,21 @@ class WorldProcess:
             with ib.lock:
                 arrived, ib.cmds = ib.cmds, []
             for msg, seen in arrived:
+                if msg.tick > tick or msg.tick < self._applied_tick.get(msg.nrid, -1):
+                    # For a tick not given yet, or older than the robot's command last
+                    # applied: no robot sends either, a replay or a forgery does (in
+                    # realtime, where a late command still counts, it would steer a robot).
+                    # A second one for the tick last applied is let through: the robot's own
+                    # may follow a stranger's (swarm.guard.OPEN_NETWORK_LIMITS).
+                    self.inbox.reject(
+                        "cmd", DecodeError(f"cmd of nRID {msg.nrid} for tick {msg.tick} at {tick}")
+                    )
+                    continue
                 if msg.tick != tick:
                     self.stats["late_cmds"] += 1
                     if lockstep:
                         continue  # a late answer to an earlier tick: stale
+                self._applied_tick[msg.nrid] = msg.tick
                 last = seen
                 self.sim.set_wheels(msg.nrid, msg.w_left, msg.w_right)
                 last_cmd_wall[msg.nrid] = seen

@@ -55,7 +55,14 @@ class ScriptedRobots:
     which the world's messages came over its one link: ("sensors", nRID, tick), ("truth", 0,
     tick)."""
 
-    def __init__(self, session, keys: Keys, answer_robot1_until_tick: int | None = None):
+    def __init__(
+        self,
+        session,
+        keys: Keys,
+        answer_robot1_until_tick: int | None = None,
+        forge_robot2: bool = False,
+    ):
+        self.forge_robot2 = forge_robot2
         self.sensors: dict[int, list[SensorsMsg]] = {1: [], 2: []}
         self.truth: list[TruthMsg] = []
         self.arrivals: list[tuple[str, int, int]] = []
@@ -78,6 +85,12 @@ class ScriptedRobots:
         if msg.nrid == 1 and self.until is not None and msg.tick > self.until:
             return  # robot 1's "process" stops answering
         self.pubs[msg.nrid].put(encode(CmdMsg(msg.nrid, msg.tick + 1, msg.tick, w, w)))
+        if msg.nrid == 2 and self.forge_robot2:
+            # After robot 2's own "stand still": a command for a tick not given yet, and a
+            # replay of one already answered, both driving it forward.
+            forged = [msg.tick + 5] + ([msg.tick - 3] if msg.tick >= 3 else [])
+            for tick in forged:
+                self.pubs[2].put(encode(CmdMsg(2, msg.tick + 1, tick, W_FORWARD, W_FORWARD)))
         self.ticks.put(msg.tick)
 
     def _on_truth(self, sample) -> None:
@@ -93,14 +106,16 @@ class ScriptedRobots:
             s.undeclare()
 
 
-def _run_world(tmp_path: Path, duration: float, extra: list[str], until: int | None):
+def _run_world(
+    tmp_path: Path, duration: float, extra: list[str], until: int | None, forge: bool = False
+):
     port = free_tcp_port()
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "launcher.cli", "world", "--scenario",
            str(_scenario(tmp_path, duration)), "--out", str(out), "--listen",
            f"tcp/127.0.0.1:{port}", "--no-multicast", "--no-record", *extra]  # fmt: skip
     with open_session(local_options(port, listen=False)) as session:
-        client = ScriptedRobots(session, Keys(), until)
+        client = ScriptedRobots(session, Keys(), until, forge)
         world = spawn(cmd, tmp_path / "world.log")
         try:
             world.wait(timeout=90)
@@ -149,6 +164,19 @@ def test_realtime_watchdog_stops_a_robot_whose_commands_went_stale(tmp_path):
     assert settled, "the run went on long enough to see the watchdog act"
     assert max(settled) - min(settled) < 1e-9
     assert report["robots"]["1"]["final_pose"][0] == pytest.approx(settled[-1])
+
+
+@pytest.mark.parametrize("clock", [[], ["--realtime"]], ids=["lockstep", "realtime"])
+def test_commands_for_ticks_not_given_or_already_answered_never_move_a_robot(tmp_path, clock):
+    client, report, _ = _run_world(tmp_path, 2.0, clock, None, forge=True)
+    forged = sum(1 + (m.tick >= 3) for m in client.sensors[2])
+    assert forged > 10
+    # Robot 2 was told to stand still by its own commands; every forged one would drive it.
+    assert max(abs(float(t.poses[1, 0])) for t in client.truth) < 1e-9
+    assert report["robots"]["2"]["final_pose"][0] == pytest.approx(0.0, abs=1e-9)
+    assert report["rejected_messages"].get("cmd", 0) >= forged - 2  # the last may come late
+    x1 = report["robots"]["1"]["final_pose"][0]
+    assert x1 > 0.3, "robot 1's own commands were applied"
 
 
 @pytest.mark.parametrize(
