@@ -182,6 +182,21 @@ class RobotBrain:
         self._plan_inputs = None
         return self._plan_lead(sensors, fresh, live)
 
+    def advance(self, sensors: SensorsMsg) -> None:
+        """Dead reckoning over one step's encoder ticks (eq. 8-11), without acting: for the
+        sensors a realtime robot skips to act on the newest. Each message holds one step's
+        ticks, so a skipped one would otherwise be lost to the odometry for good."""
+        p = self.mission.robot
+        self.pose = odometry_step(
+            self.pose,
+            sensors.ticks_left,
+            sensors.ticks_right,
+            p.wheel_radius_m,
+            p.half_axle_m,
+            p.encoder_lines,
+        )
+        self.t = sensors.t
+
     def act(
         self,
         sensors: SensorsMsg,
@@ -195,15 +210,7 @@ class RobotBrain:
         wall time, so a lockstep run at 50x real time does not declare a robot lost over a
         20 ms hiccup. A leader then owes a `plan` for this tick."""
         p = self.mission.robot
-        self.pose = odometry_step(
-            self.pose,
-            sensors.ticks_left,
-            sensors.ticks_right,
-            p.wheel_radius_m,
-            p.half_axle_m,
-            p.encoder_lines,
-        )
-        self.t = sensors.t
+        self.advance(sensors)
         ages = wall_age_s or {}
         fresh = {
             n: msg

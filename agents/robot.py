@@ -151,50 +151,59 @@ class TickHandOff:
 
     Handing the sensors to a thread of our own cost the tick a wake-up and a GIL hand-over on
     its critical path (docs/decisions.md, "A tick runs where its sensors arrive"). Sensors that
-    come while a tick is under way, on whichever thread, wait in `newest` (only the newest:
-    in realtime a robot acts on the latest state) and the thread of that tick runs them when
-    it is done: every holder of `lock` calls `pump` after releasing it. Sensors for which
-    `must_wait()` holds (the robot was away: it must ask for the formation state first, a
-    blocking query that must not run on a Zenoh thread) go to `to_main` instead. An exception
-    of a tick here goes to `on_error`, which must end the process: it would otherwise be lost
-    in Zenoh's callback.
+    come while a tick is under way, on whichever thread, wait here (up to `capacity`; beyond,
+    `on_full` is told and they are dropped), and the thread of that tick runs the next tick on
+    all of them at once when it is done: `tick` gets them in order, acts on the newest and
+    dead-reckons through the others (in realtime a robot acts on the latest state, but every
+    step's encoder ticks count). Every holder of `lock` calls `pump` after releasing it.
+    Sensors for which `must_wait()` holds (the robot was away: it must ask for the formation
+    state first, a blocking query that must not run on a Zenoh thread) go to `to_main`
+    instead. An exception of a tick here goes to `on_error`, which must end the process: it
+    would otherwise be lost in Zenoh's callback.
     """
 
     def __init__(
         self,
-        tick: Callable[[SensorsMsg], None],
+        tick: Callable[[list[SensorsMsg]], None],
         must_wait: Callable[[], bool],
         to_main: Callable[[SensorsMsg], None],
         on_error: Callable[[BaseException], None],
         stopped: Callable[[], bool],
+        capacity: int = 64,
+        on_full: Callable[[], None] = lambda: None,
     ) -> None:
         self.lock = threading.Lock()
         self._tick, self._must_wait, self._to_main = tick, must_wait, to_main
         self._on_error, self._stopped = on_error, stopped
-        self._newest: SensorsMsg | None = None
+        self._capacity, self._on_full = capacity, on_full
+        self._left: list[SensorsMsg] = []
 
     def offer(self, sensors: SensorsMsg) -> None:
         """New sensors, on the thread that received them: tick now, or leave them."""
-        self._newest = sensors
+        if len(self._left) >= self._capacity:
+            self._on_full()
+            return
+        self._left.append(sensors)
         self.pump()
 
-    def take_newest(self, than: SensorsMsg) -> SensorsMsg:
-        """`than`, or the sensors left here if they are newer (lock held); none are left."""
-        left, self._newest = self._newest, None
-        return left if left is not None and left.tick > than.tick else than
+    def take_left(self) -> list[SensorsMsg]:
+        """The sensors left here, oldest first (lock held); none are left after."""
+        left, self._left = self._left, []
+        return left
 
     def run_left(self) -> None:
         """The ticks of the sensors left here (lock held)."""
-        while (sensors := self._newest) is not None and not self._stopped():
-            self._newest = None
+        while self._left and not self._stopped():
+            batch = self.take_left()
             if self._must_wait():
-                self._to_main(sensors)
+                for sensors in batch:
+                    self._to_main(sensors)
                 return
-            self._tick(sensors)
+            self._tick(batch)
 
     def pump(self) -> None:
         """Run the sensors left here unless a tick is under way (its thread then does)."""
-        while self._newest is not None and not self._stopped():
+        while self._left and not self._stopped():
             if not self.lock.acquire(blocking=False):
                 return
             try:
@@ -608,11 +617,15 @@ class RobotProcess:
                     brain.formation is not None
                 )
 
-            def tick(sensors: SensorsMsg, *, may_ask: bool) -> None:
-                """One tick: the brain's act on `sensors`, the pose and the command out, then
-                the after-command work (on the planner thread for a leader)."""
+            def tick(batch: list[SensorsMsg], *, may_ask: bool) -> None:
+                """One tick: the brain's act on the newest of `batch` (oldest first) after
+                dead reckoning through the others, the pose and the command out, then the
+                after-command work (on the planner thread for a leader)."""
                 nonlocal t, last_step_wall, grace_until, last_report_t
+                *skipped, sensors = batch
                 planner.wait(needed=True)  # the last tick's plan steers this one
+                for older in skipped:  # realtime: acting on the newest, every step counts
+                    brain.advance(older)
                 self._drain()
                 with self.inbox.lock:
                     incoming, self.inbox.formations = self.inbox.formations, []
@@ -667,6 +680,8 @@ class RobotProcess:
                 self.inbox.sensors.put,
                 tick_failed,
                 self.stop.is_set,
+                SENSORS_QUEUE,
+                lambda: self.inbox.reject("sensors_queue_full", "sensors left for a tick"),
             )
 
             try:
@@ -681,14 +696,16 @@ class RobotProcess:
                                 planner.wait()  # it changes the mailboxes: over before a drain
                                 self._drain()
                         else:
-                            while not self.inbox.sensors.empty():  # realtime: the newest
+                            batch = [sensors]
+                            while not self.inbox.sensors.empty():  # realtime: all that came
                                 try:
                                     newer = self.inbox.sensors.get_nowait()
                                 except queue.Empty:
                                     break
                                 if newer is not None:
-                                    sensors = newer
-                            tick(hand_off.take_newest(sensors), may_ask=True)
+                                    batch.append(newer)
+                            batch += hand_off.take_left()
+                            tick(sorted(batch, key=lambda s: s.tick), may_ask=True)
                             # From now on the tick runs on the thread its sensors come on.
                             self._tick_here = hand_off.offer
                         hand_off.run_left()

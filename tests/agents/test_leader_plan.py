@@ -91,3 +91,21 @@ def test_who_hears_whose_pose():
     )  # fmt: skip
     brains[3].offer_formation(f)
     assert brains[3].heard_poses() == {1, 2}
+
+
+def test_skipped_sensors_still_count_in_the_odometry():
+    """A realtime robot acts on the newest sensors only; the steps of those it skipped must
+    still move its dead reckoning (each message holds one step's encoder ticks)."""
+    steps = [(130, 128), (131, 127), (130, 130)]
+    ranges = np.full(360, 8.0, dtype=np.float32)
+    sensors = [SensorsMsg(1, k, 0.1 * k, left, right, ranges) for k, (left, right) in
+               enumerate(steps, start=1)]  # fmt: skip
+    every, newest = _brain(), _brain()
+    for s in sensors:
+        every.advance(s)
+    for s in sensors[:-1]:
+        newest.advance(s)
+    newest.act(sensors[-1], {}, {1, 2})
+    assert newest.pose == every.pose
+    assert newest.pose.x > 0.1  # three steps of ~0.04 m, not one
+    assert newest.t == sensors[-1].t

@@ -1,4 +1,5 @@
-"""TickHandOff: a robot's tick runs on the thread that brought its sensors, one at a time."""
+"""TickHandOff: a robot's tick runs on the thread that brought its sensors, one at a time, on
+every sensors message left meanwhile."""
 
 from __future__ import annotations
 
@@ -27,20 +28,25 @@ class _Recorder:
         self.stopped = False
         self.inside = 0
         self.overlapped = False
+        self.batches: list[list[int]] = []  # the ticks of each call, oldest first
+        self.full: list[int] = []
 
-    def tick(self, sensors: SensorsMsg) -> None:
+    def tick(self, batch: list[SensorsMsg]) -> None:
         self.inside += 1
         self.overlapped |= self.inside > 1
-        self.ticks.append((sensors.tick, threading.get_ident()))
+        self.batches.append([s.tick for s in batch])
+        self.ticks.append((batch[-1].tick, threading.get_ident()))
         self.inside -= 1
 
-    def hand_off(self, tick=None) -> TickHandOff:
+    def hand_off(self, tick=None, capacity: int = 64) -> TickHandOff:
         return TickHandOff(
             tick or self.tick,
             lambda: self.must_wait,
             lambda s: self.to_main.append(s.tick),
             self.errors.append,
             lambda: self.stopped,
+            capacity,
+            lambda: self.full.append(1),
         )
 
 
@@ -50,15 +56,15 @@ def test_sensors_offered_to_an_idle_hand_off_are_ticked_at_once_on_the_offering_
     assert rec.ticks == [(1, threading.get_ident())]
 
 
-def test_sensors_that_come_during_a_tick_wait_and_only_the_newest_is_ticked_after_it() -> None:
+def test_sensors_that_come_during_a_tick_wait_and_the_next_tick_gets_all_of_them() -> None:
     rec = _Recorder()
     in_tick, release = threading.Event(), threading.Event()
 
-    def slow_tick(sensors: SensorsMsg) -> None:
-        if sensors.tick == 1:
+    def slow_tick(batch: list[SensorsMsg]) -> None:
+        if batch[-1].tick == 1:
             in_tick.set()
             assert release.wait(WAIT_S)
-        rec.tick(sensors)
+        rec.tick(batch)
 
     hand = rec.hand_off(slow_tick)
     worker = threading.Thread(target=hand.offer, args=(_sensors(1),))
@@ -70,7 +76,18 @@ def test_sensors_that_come_during_a_tick_wait_and_only_the_newest_is_ticked_afte
     release.set()
     worker.join(WAIT_S)
     assert not worker.is_alive()
-    assert rec.ticks == [(1, worker.ident), (3, worker.ident)]
+    assert rec.ticks == [(1, worker.ident), (3, worker.ident)]  # it acts on the newest...
+    assert rec.batches == [[1], [2, 3]]  # ...and has every step's sensors (their encoders)
+
+
+def test_sensors_beyond_the_capacity_are_dropped_and_told() -> None:
+    rec = _Recorder()
+    hand = rec.hand_off(capacity=2)
+    with hand.lock:  # a tick under way: offers are left
+        for k in (1, 2, 3):
+            hand.offer(_sensors(k))
+        assert [s.tick for s in hand.take_left()] == [1, 2]
+    assert rec.full == [1]
 
 
 def test_sensors_that_must_wait_for_a_query_go_to_the_main_thread_unticked() -> None:
@@ -84,10 +101,10 @@ def test_a_failing_tick_is_handed_to_on_error_and_the_lock_is_free_again() -> No
     rec = _Recorder()
     boom = RuntimeError("boom")
 
-    def failing(sensors: SensorsMsg) -> None:
-        if sensors.tick == 1:
+    def failing(batch: list[SensorsMsg]) -> None:
+        if batch[-1].tick == 1:
             raise boom
-        rec.tick(sensors)
+        rec.tick(batch)
 
     hand = rec.hand_off(failing)
     hand.offer(_sensors(1))
@@ -104,16 +121,15 @@ def test_nothing_is_ticked_once_stopped() -> None:
     assert rec.ticks == []
 
 
-def test_the_main_thread_takes_left_sensors_only_when_they_are_newer() -> None:
+def test_the_main_thread_takes_every_sensors_left_oldest_first() -> None:
     rec = _Recorder()
     hand = rec.hand_off()
     with hand.lock:  # the main thread's tick: offers only leave their sensors
         hand.offer(_sensors(4))
-        assert hand.take_newest(_sensors(3)).tick == 4
-        hand.offer(_sensors(2))
-        assert hand.take_newest(_sensors(3)).tick == 3
-        hand.run_left()  # nothing left: both were taken
-    assert rec.ticks == []
+        hand.offer(_sensors(5))
+        assert [s.tick for s in hand.take_left()] == [4, 5]
+        hand.run_left()  # nothing left: they were taken
+    assert rec.ticks == [] and hand.take_left() == []
 
 
 def test_sensors_left_while_the_main_thread_holds_the_lock_are_ticked_by_its_pump() -> None:
@@ -128,7 +144,7 @@ def test_sensors_left_while_the_main_thread_holds_the_lock_are_ticked_by_its_pum
 
 def test_offers_from_two_threads_never_overlap_and_nothing_is_left_behind() -> None:
     rec = _Recorder()
-    hand = rec.hand_off()
+    hand = rec.hand_off(capacity=10_000)  # nothing dropped: every tick is counted below
     start = threading.Barrier(2)
 
     def offer_many(first: int) -> None:
@@ -145,4 +161,6 @@ def test_offers_from_two_threads_never_overlap_and_nothing_is_left_behind() -> N
     assert not rec.overlapped
     assert rec.ticks  # some of them ran, on the two offering threads only
     assert {ident for _, ident in rec.ticks} <= {th.ident for th in threads}
-    assert hand.take_newest(_sensors(0)).tick == 0  # none left waiting for a tick
+    assert hand.take_left() == []  # none left waiting for a tick
+    ticked = sorted(t for batch in rec.batches for t in batch)
+    assert ticked == list(range(1, 2001)) + list(range(10_001, 12_001))  # each exactly once
