@@ -44,7 +44,15 @@ ROOT = Path(__file__).resolve().parents[2]
 MISSION_TIMEOUT_S = 60.0  # [s] wall: the whole `swarm up` under the flood, at most
 ROGUE_MAX_S = 45.0  # [s] wall: the rogue gives up on its own after this
 ROGUE_RATE = 1500  # [msg/s] at most
+# The flooded mission runs in lockstep (as fast as the machine goes: ~2 s of wall here) and on
+# a realtime clock at 10x, where a late command still steers a robot and the wall time is the
+# same on any machine (open-field: 60 s simulated, 6 s). Only the latter has a fixed length,
+# so only there is the flood's size checked: FLOOD_MIN messages, a third of what ROGUE_RATE
+# allows in that time.
+CLOCKS = {"lockstep": [], "realtime": ["--realtime", "--speed", "10"]}
+FLOOD_MIN = 3000
 LAUNCHER_WAIT_S = 15.0  # [s] for launcher.json
+LINK_WAIT_S = 10.0  # [s] at most, for the rogue to hear every robot before it floods
 FOREIGN = 42  # an nRID outside the mission; the rogue holds its liveliness token
 NO_TOKEN = 9  # an nRID outside the mission without a token
 
@@ -257,6 +265,19 @@ def rogue_main(argv: list[str]) -> int:
                 ("event", keys.events),
             ]
         )
+
+        # Every publisher first, then the flood once each robot's link to us is up (its pose
+        # heard; gossip forms the links after we join) or LINK_WAIT_S is over: a flood of
+        # data and publisher declarations while the links were forming left one robot's link
+        # with a trickle for the whole run, in about 1 run in 20 (docs/decisions.md).
+        for _, key in every_key:
+            pubs[key] = session.declare_publisher(key, congestion_control=drop)
+        links_by = time.monotonic() + LINK_WAIT_S
+        while time.monotonic() < links_by:
+            with cap.lock:
+                if all(cap.pose_count.get(n, 0) > 0 for n in nrids):
+                    break
+            time.sleep(0.01)  # polling what the subscriber heard, with a deadline
 
         classes = {
             "pose": PoseMsg,
@@ -553,7 +574,8 @@ def _world_checks_formation_states(tmp: Path) -> bool:
 
 
 @pytest.mark.timeout(90)
-def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path) -> None:
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path, clock: str) -> None:
     assert _world_checks_formation_states(tmp_path / "probe"), (
         "the world obeys a forged formation state: the run would be scored against it"
     )
@@ -561,7 +583,7 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path) -> None
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     up = subprocess.Popen(
         [sys.executable, "-m", "launcher.cli", "up", "--scenario", "open-field", "--out",
-         str(run), "--quiet"],
+         str(run), "--quiet", *CLOCKS[clock]],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
@@ -588,7 +610,8 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path) -> None
     detail = f"{up_out.decode()[-1500:]}\nreport: {json.dumps(report)[:1500]}\nsent: {sent}"
     assert sent.get("rogue_error", 0) == 0, rogue_err.decode()[-2000:]
     sent.pop("skipped_valid", None)
-    assert sum(sent.values()) >= 3000, detail
+    if clock == "realtime":
+        assert sum(sent.values()) >= FLOOD_MIN, detail
     for what in ("garbage", "truncated", "wrong_schema", "nan_pose", "absurd_matrix", "cmd"):
         assert sent.get(what, 0) > 0, (what, sent)
 
