@@ -315,8 +315,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
-    from launcher.procs import PlacementError, pin_from_env
+    from launcher.procs import PlacementError, limit_malloc_arenas, pin_from_env
 
+    limit_malloc_arenas()  # before any other thread allocates
     try:
         pin_from_env()  # before any Zenoh thread exists (see launcher.procs)
     except PlacementError as err:

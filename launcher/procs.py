@@ -27,6 +27,28 @@ BATCH_ENV = "SWARM_SCHED_BATCH"  # "1": the child runs under SCHED_BATCH; "helpe
 # helper threads only (see main_thread_back_to_normal)
 
 
+MALLOC_ARENAS = 2  # glibc malloc arenas a child may use (see limit_malloc_arenas)
+_M_ARENA_MAX = -8  # glibc's mallopt parameter number for it (malloc.h)
+
+
+def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
+    """Cap the malloc arenas of this process (glibc's mallopt M_ARENA_MAX); call it before
+    other threads start. Returns False where the C library has no such setting.
+
+    A robot's tick runs on whichever of Zenoh's receive threads brought its sensors
+    (agents.robot.TickHandOff), and glibc gives each thread that allocates an arena of its
+    own: a robot's peak RSS grew from 53-55 to 57-65 MB (paper-fig16, `bench_mission.py`),
+    54-57 MB again with two arenas, at the same speed."""
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (macOS, musl): nothing to cap
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    return bool(mallopt(_M_ARENA_MAX, int(arenas)))
+
+
 class PlacementError(ValueError):
     """A bad SWARM_CPUS value: the message names the variable and what was wrong."""
 

@@ -179,3 +179,13 @@ def _wait_for_link_threads(world: subprocess.Popen, tmp_path: Path) -> dict[str,
         assert world.poll() is None, (tmp_path / "world.log").read_text()
         assert time.monotonic() < deadline, f"the world did not get going: {dict(policies)}"
         time.sleep(0.05)  # polling /proc
+
+
+@pytest.mark.skipif(
+    not (sys.platform.startswith("linux") and os.confstr("CS_GNU_LIBC_VERSION")),
+    reason="glibc's mallopt",
+)
+def test_the_malloc_arenas_are_capped_on_glibc() -> None:
+    from launcher.procs import limit_malloc_arenas
+
+    assert limit_malloc_arenas(2) is True  # mallopt found and the setting taken
