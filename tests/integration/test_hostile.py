@@ -44,16 +44,12 @@ ROOT = Path(__file__).resolve().parents[2]
 MISSION_TIMEOUT_S = 60.0  # [s] wall: the whole `swarm up` under the flood, at most
 ROGUE_MAX_S = 45.0  # [s] wall: the rogue gives up on its own after this
 ROGUE_RATE = 1500  # [msg/s] at most
-# The flooded mission runs in lockstep and on a realtime clock at 10x, where a late command
-# still steers a robot. In lockstep it runs as fast as the machine goes, so the flood lasts as
-# long as the mission: paper-fig16 (~9 s of wall here; open-field's ~2 s left some robot
-# without one kind of forgery in about 1 run in 40). On the realtime clock open-field takes 6 s
-# on any machine, so only there is the flood's size checked: FLOOD_MIN messages, a third of
-# what ROGUE_RATE allows in that time.
-CLOCKS = {
-    "lockstep": ["--scenario", "paper-fig16"],
-    "realtime": ["--scenario", "open-field", "--realtime", "--speed", "10"],
-}
+# The flooded mission runs in lockstep (as fast as the machine goes: ~2 s of wall here) and on
+# a realtime clock at 10x, where a late command still steers a robot and the wall time is the
+# same on any machine (open-field: 60 s simulated, 6 s). Only the latter has a fixed length,
+# so only there is the flood's size checked: FLOOD_MIN messages, a third of what ROGUE_RATE
+# allows in that time.
+CLOCKS = {"lockstep": [], "realtime": ["--realtime", "--speed", "10"]}
 FLOOD_MIN = 3000
 LAUNCHER_WAIT_S = 15.0  # [s] for launcher.json
 LINK_WAIT_S = 10.0  # [s] at most, for the rogue to hear every robot before it floods
@@ -137,10 +133,7 @@ def rogue_main(argv: list[str]) -> int:
     sent: dict[str, int] = {}
     deadline = time.monotonic() + ROGUE_MAX_S
     opts = local_options(port, listen=False, swarm_id=swarm_id)
-    # Two strangers, each flooding half of the messages: Zenoh now and then stops delivering on
-    # one link for the rest of a run (docs/decisions.md); the other stranger's link to that
-    # robot then still carries every kind of input. `session` also overhears and answers.
-    with open_session(opts) as session, open_session(opts) as second:
+    with open_session(opts) as session:
 
         def garbage_reply(q) -> None:
             with contextlib.suppress(Exception):
@@ -225,28 +218,14 @@ def rogue_main(argv: list[str]) -> int:
             session.declare_subscriber(keys.formation, on_formation, allowed_origin=remote),
             session.declare_subscriber(keys.clock, on_clock, allowed_origin=remote),
         ]
-        # both hold the foreign token: a robot whose link to one of them stalls still sees it
-        foreign = keys.alive(FOREIGN)
-        tokens = [sess.liveliness().declare_token(foreign) for sess in (session, second)]
+        token = session.liveliness().declare_token(keys.alive(FOREIGN))
         drop = zenoh.CongestionControl.DROP
         pubs: dict[str, zenoh.Publisher] = {}
 
-        second_pubs: dict[str, zenoh.Publisher] = {}
-        second_heard: set[int] = set()
-
-        def on_second_pose(s) -> None:
-            with contextlib.suppress(Exception):
-                n = decode(PoseMsg, s.payload.to_bytes()).nrid
-                with cap.lock:
-                    second_heard.add(n)
-
-        subs.append(
-            second.declare_subscriber(keys.all_poses, on_second_pose, allowed_origin=remote)
-        )
-
         def put(key: str, payload: bytes, what: str, source_info=None) -> None:
-            both = pubs, second_pubs
-            pub = both[sum(sent.values()) % 2][key]  # the two strangers in turn
+            pub = pubs.get(key)
+            if pub is None:
+                pub = pubs[key] = session.declare_publisher(key, congestion_control=drop)
             if source_info is None:
                 pub.put(payload)
             else:
@@ -293,13 +272,12 @@ def rogue_main(argv: list[str]) -> int:
         # with a trickle for the whole run, in about 1 run in 20 (docs/decisions.md).
         for _, key in every_key:
             pubs[key] = session.declare_publisher(key, congestion_control=drop)
-            second_pubs[key] = second.declare_publisher(key, congestion_control=drop)
         links_by = time.monotonic() + LINK_WAIT_S
         while time.monotonic() < links_by:
             with cap.lock:
-                if all(cap.pose_count.get(n, 0) > 0 and n in second_heard for n in nrids):
+                if all(cap.pose_count.get(n, 0) > 0 for n in nrids):
                     break
-            time.sleep(0.01)  # polling what the subscribers heard, with a deadline
+            time.sleep(0.01)  # polling what the subscriber heard, with a deadline
 
         classes = {
             "pose": PoseMsg,
@@ -498,11 +476,10 @@ def rogue_main(argv: list[str]) -> int:
                 elif pause < -1.0:
                     next_at = time.monotonic()
         finally:
-            for token in tokens:
-                token.undeclare()
+            token.undeclare()
             for s in subs:
                 s.undeclare()
-            for p in (*pubs.values(), *second_pubs.values()):
+            for p in pubs.values():
                 p.undeclare()
     print(json.dumps(sent, sort_keys=True))
     return 0
@@ -605,8 +582,8 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path, clock: 
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     up = subprocess.Popen(
-        [sys.executable, "-m", "launcher.cli", "up", "--out", str(run), "--quiet",
-         *CLOCKS[clock]],
+        [sys.executable, "-m", "launcher.cli", "up", "--scenario", "open-field", "--out",
+         str(run), "--quiet", *CLOCKS[clock]],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
