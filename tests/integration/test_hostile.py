@@ -44,12 +44,16 @@ ROOT = Path(__file__).resolve().parents[2]
 MISSION_TIMEOUT_S = 60.0  # [s] wall: the whole `swarm up` under the flood, at most
 ROGUE_MAX_S = 45.0  # [s] wall: the rogue gives up on its own after this
 ROGUE_RATE = 1500  # [msg/s] at most
-# The flooded mission runs in lockstep (as fast as the machine goes: ~2 s of wall here) and on
-# a realtime clock at 10x, where a late command still steers a robot and the wall time is the
-# same on any machine (open-field: 60 s simulated, 6 s). Only the latter has a fixed length,
-# so only there is the flood's size checked: FLOOD_MIN messages, a third of what ROGUE_RATE
-# allows in that time.
-CLOCKS = {"lockstep": [], "realtime": ["--realtime", "--speed", "10"]}
+# The flooded mission runs in lockstep and on a realtime clock at 10x, where a late command
+# still steers a robot. In lockstep it runs as fast as the machine goes, so the flood lasts as
+# long as the mission: paper-fig16 (~20 s of wall under the flood here; open-field's ~2 s left
+# some robot without one kind of forgery in about 1 run in 40). On the realtime clock
+# open-field takes 6 s on any machine, so only there is the flood's size checked: FLOOD_MIN
+# messages, a third of what ROGUE_RATE allows in that time.
+CLOCKS = {
+    "lockstep": ["--scenario", "paper-fig16"],
+    "realtime": ["--scenario", "open-field", "--realtime", "--speed", "10"],
+}
 FLOOD_MIN = 3000
 LAUNCHER_WAIT_S = 15.0  # [s] for launcher.json
 LINK_WAIT_S = 10.0  # [s] at most, for the rogue to hear every robot before it floods
@@ -582,8 +586,8 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path, clock: 
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     up = subprocess.Popen(
-        [sys.executable, "-m", "launcher.cli", "up", "--scenario", "open-field", "--out",
-         str(run), "--quiet", *CLOCKS[clock]],
+        [sys.executable, "-m", "launcher.cli", "up", "--out", str(run), "--quiet",
+         *CLOCKS[clock]],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
