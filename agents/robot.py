@@ -169,7 +169,7 @@ class TickHandOff:
         to_main: Callable[[SensorsMsg], None],
         on_error: Callable[[BaseException], None],
         stopped: Callable[[], bool],
-        capacity: int = 64,
+        capacity: int = SENSORS_QUEUE,
         on_full: Callable[[], None] = lambda: None,
     ) -> None:
         self.lock = threading.Lock()

@@ -21,11 +21,9 @@ import pytest
 from launcher.up import end_process, spawn
 from sim_world.scenario import load_scenario
 from sim_world.world import ResumeError, read_checkpoint
-from swarm.transport import LOCAL_LISTEN, free_tcp_port
+from swarm.transport import free_tcp_port, local_robot_args
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
-
-LOOPBACK = ("--listen", LOCAL_LISTEN)  # as swarm up runs a robot: never every interface
 
 KILL_AT_TICK = 150  # the world dies after this many ticks (15 s of the mission)
 
@@ -49,9 +47,10 @@ def test_world_restart_resumes_from_checkpoint_and_mission_continues(tmp_path):
     sc = load_scenario("corridor")
     run = tmp_path / "run"
     run.mkdir()
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--swarm-id", "restart-test", "--no-multicast", "--lease-ms", "1000"]
-    robot_at = ["--connect", endpoint, *LOOPBACK]
+    robot_at = local_robot_args(port)  # as swarm up starts a robot
     cli = [sys.executable, "-m", "launcher.cli"]
     world_cmd = [*cli, "world", "--listen", endpoint, "--no-record", *common]
     procs: list[subprocess.Popen] = []

@@ -16,11 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from swarm.transport import LOCAL_LISTEN, free_tcp_port
+from swarm.transport import free_tcp_port, local_robot_args
 
 pytestmark = pytest.mark.integration
-
-LOOPBACK = ("--listen", LOCAL_LISTEN)  # as swarm up runs a robot: never every interface
 
 ROOT = Path(__file__).resolve().parents[2]
 EVENT_TIMEOUT_S = 30.0  # [s] wall clock for the monitor to show what we wait for
@@ -101,7 +99,7 @@ def test_monitor_lists_every_robot_and_marks_a_killed_one(tmp_path: Path) -> Non
         )  # fmt: skip
         for n in NRIDS:
             procs[f"robot{n}"] = start(
-                swarm("robot", "--nrid", str(n), "--connect", endpoint, *LOOPBACK, *common),
+                swarm("robot", "--nrid", str(n), *local_robot_args(port), *common),
                 tmp_path / f"robot{n}.log",
             )
         monitor_until(
