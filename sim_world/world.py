@@ -56,6 +56,12 @@ LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still aliv
 MAX_CHECKPOINT_EVENTS = 2000
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
+# [s] of wall time the world waits, without stepping, for a robot to come back once every
+# robot is lost, before it ends the run "all robots lost". Every token going at once is more
+# often the world's own links (the world frozen past its lease: a stopped process, a stalled
+# host) than five robots failing together; the robots' reconnect retry (at most 1 s apart,
+# swarm.transport.LOCAL_CONNECT_RETRY) brings them back well within it.
+ALL_LOST_HOLD_S = 5.0
 
 
 @dataclass
@@ -461,11 +467,14 @@ class WorldProcess:
                     )
             else:
                 blocked_since = None
-            if ending is None and not live:
-                ending = "all robots lost"
             if ending is None and result.t >= sc.duration_s:
                 ending = f"duration {sc.duration_s:.0f} s exceeded"
             stepped_live, live = live, self._live()
+            if ending is None and not live:
+                live = self._await_a_robot(ALL_LOST_HOLD_S)
+                if not live:
+                    ending = "all robots lost"
+                next_wall = time.monotonic()  # realtime: the clock goes on from now
             # The next tick starts here (unless this step was the last), before the recording
             # frame and the truth message: those only observe, and the robots compute meanwhile.
             if ending is None:
@@ -488,6 +497,19 @@ class WorldProcess:
             self._publish_sensors(live & self.cfg.sensors_last, scans)
             published_at = time.monotonic()
         return "interrupted"
+
+    def _await_a_robot(self, hold_s: float) -> set[int]:
+        """With every robot lost, wait (wall time, not stepping) up to `hold_s` for one to be
+        live again; returns who is live then (empty: none came back, or a stop request)."""
+        deadline = time.monotonic() + hold_s
+        while not self.stop_requested.is_set():
+            live = self._live()
+            remaining = deadline - time.monotonic()
+            if live or remaining <= 0:
+                return live
+            self.inbox.alive_changed.wait(min(remaining, 0.1))
+            self.inbox.alive_changed.clear()
+        return set()
 
     def _publish_tick(self, live: set[int], scans: np.ndarray, dt: float, mode: str) -> float:
         """Start the tick at the world's state: the clock, then the sensors of every live robot
