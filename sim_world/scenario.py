@@ -64,7 +64,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 from shapely.validation import explain_validity
 
-from swarm.formation import SHAPES, FormationError, FormationMatrix, library_shape
+from swarm.formation import SHAPES, FormationError, FormationMatrix, closest_slots, library_shape
 from swarm.kinematics import wrap_angle
 from swarm.params import LidarSpec, Mission, RobotParams, RobotStart
 
@@ -679,6 +679,14 @@ def scenario_from_dict(
         spacing_m = min(follower_ls) if follower_ls else robot.theoretical_width_m
 
     r = robot.body_radius_m
+    if len(formation.nrids) > 1:
+        a, b, gap = closest_slots(formation)
+        if gap < 2 * r:  # the formation itself would press two bodies into each other
+            raise c.fail(
+                "formation.spacing" if shape is not None else "formation.matrix",
+                f"the slots of robots {a} and {b} are {gap:.3g} m apart; their bodies need "
+                f"{2 * r:g} m (robot.width)",
+            )
     for i, s in enumerate(fixed):
         hit = _clearance(obstacles, s.x, s.y, r)
         where = f"robots[{i}].pose"

@@ -19,6 +19,7 @@ from swarm.kinematics import wrap_angle
 
 SHAPES = ("column", "line", "wedge", "triangle")
 WEDGE_HALF_ANGLE = math.pi / 4  # [rad] alpha of the wedge (DESIGN.md §4)
+SLOT_GAP_MIN_M = 1e-6  # [m] two slots closer than this are one place (a matrix is rejected)
 
 
 class FormationError(ValueError):
@@ -113,6 +114,17 @@ class FormationMatrix:
                 f"formation matrix column {bad}: nRID {self.nrids[bad]} is on a leader cycle "
                 "(the leader relation must be a tree rooted at the formation leader)"
             )
+        if n > 1:
+            gap = np.hypot(*(slots[:, None, :] - slots[None, :, :]).transpose(2, 0, 1))
+            gap[np.tril_indices(n)] = np.inf
+            a, b = np.unravel_index(int(np.argmin(gap)), gap.shape)
+            if gap[a, b] < SLOT_GAP_MIN_M:
+                # Two robots sent to one place: no shrink keeps them apart (eq. 31's s_min is
+                # d_r' over the smallest slot distance), and they would only push each other.
+                raise FormationError(
+                    f"formation matrix: nRIDs {self.nrids[a]} and {self.nrids[b]} share a slot, "
+                    f"[{slots[a, 0]:.3g}, {slots[a, 1]:.3g}] m from the root's"
+                )
         object.__setattr__(self, "_slots", slots)
         slots.setflags(write=False)
 
@@ -268,6 +280,17 @@ def min_slot_distance(matrix: FormationMatrix) -> float:
     d = np.hypot(s[:, None, 0] - s[None, :, 0], s[:, None, 1] - s[None, :, 1])
     d[np.diag_indices(len(s))] = np.inf
     return float(d.min())
+
+
+def closest_slots(matrix: FormationMatrix) -> tuple[int, int, float]:
+    """(nRID, nRID, distance [m]) of the two closest slots; needs two robots or more."""
+    s = matrix.slots()
+    if len(s) < 2:
+        raise ValueError("closest_slots: needs at least two robots")
+    d = np.hypot(s[:, None, 0] - s[None, :, 0], s[:, None, 1] - s[None, :, 1])
+    d[np.tril_indices(len(s))] = np.inf
+    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
+    return matrix.nrids[a], matrix.nrids[b], float(d[a, b])
 
 
 def min_scale(matrix: FormationMatrix, robot_width_m: float) -> float:

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from swarm.formation import (
@@ -102,6 +102,8 @@ def test_library_relabels_live_set_lowest_is_root():
         ([[1, 0, 0, 0], [2, 1, 1.0]], "column 1: expected 4 numbers"),
         ([[1, 0, 0, 0], [2.5, 1, 1.0, 0.0]], "column 1: nRID and leader must be integers"),
         ([[1, 0, 0, 0], [2, 1, "x", 0.0]], "column 1: expected numbers"),
+        ([[1, 0, 0, 0], [2, 1, 1.0, 0.5], [3, 1, 1.0, 0.5]], "nRIDs 2 and 3 share a slot"),
+        ([[1, 0, 0, 0], [2, 1, 1.0, 0.0], [3, 2, 1.0, math.pi]], "nRIDs 1 and 3 share a slot"),
         ([[0, 0, 0, 0]], "column 0: nRID must be >= 1"),
         ([[1, 0, 0.5, 0]], "column 0: the root must be"),
         ([], "at least one column"),
@@ -135,7 +137,29 @@ def random_trees(draw):
     for k in range(1, n):
         lead = ids[draw(st.integers(0, k - 1))]
         cols.append([ids[k], lead, draw(st.floats(0.1, 5)), draw(st.floats(-math.pi, math.pi))])
-    return FormationMatrix.from_columns(cols)
+    return distinct_slots(cols)
+
+
+def distinct_slots(cols: list[list[float]]) -> FormationMatrix:
+    """The matrix of `cols`; a draw that sends two robots to one slot is not a formation
+    (`test_two_robots_in_one_slot_are_rejected`) and is discarded."""
+    try:
+        return FormationMatrix.from_columns(cols)
+    except FormationError as e:
+        assume("share a slot" not in str(e))
+        raise
+
+
+@given(random_trees(), st.data())
+def test_two_robots_in_one_slot_are_rejected(m, data):
+    """A column that repeats another's leader and offset, or retraces its leader's, is refused."""
+    assume(len(m.nrids) >= 2)
+    cols = [list(c) for c in m.columns()]
+    j = data.draw(st.sampled_from([k for k, c in enumerate(cols) if c[1] != 0]))
+    new_id = max(m.nrids) + 1
+    twin = [new_id, *cols[j][1:]]
+    with pytest.raises(FormationError, match=f"nRIDs {cols[j][0]} and {new_id} share a slot"):
+        FormationMatrix.from_columns([*cols, twin])
 
 
 @given(random_trees(), st.data())

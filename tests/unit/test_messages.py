@@ -10,11 +10,11 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from swarm.formation import SHAPES, FormationMatrix, library_shape
+from swarm.formation import SHAPES, FormationError, FormationMatrix, library_shape
 from swarm.messages import (
     MAX_BEAMS,
     MAX_PAYLOAD_BYTES,
@@ -66,7 +66,11 @@ def matrices(draw: st.DrawFn) -> FormationMatrix:
                 draw(st.floats(-4.0, 4.0)),
             ]
         )
-    return FormationMatrix.from_columns(draw(st.permutations(cols)))
+    try:
+        return FormationMatrix.from_columns(draw(st.permutations(cols)))
+    except FormationError as e:  # two robots in one slot: not a formation (test_formation.py)
+        assume("share a slot" not in str(e))
+        raise
 
 
 shapes = st.none() | st.sampled_from(SHAPES)

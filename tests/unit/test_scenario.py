@@ -234,6 +234,26 @@ BAD_CASES: list[tuple[str, Any, str]] = [
         "formation.matrix: formation matrix column 2: leader 7 of nRID 3 names no column",
     ),
     (
+        "two robots sent to one slot",
+        change(
+            _set("formation", {"matrix": [[1, 0, 0, 0], [2, 1, 1.3, 2.356], [3, 1, 1.3, 2.356]]})
+        ),
+        "formation.matrix: formation matrix: nRIDs 2 and 3 share a slot, [-0.919, 0.919] m "
+        "from the root's",
+    ),
+    (
+        "matrix slots closer than the bodies",
+        change(_set("formation", {"matrix": [[1, 0, 0, 0], [2, 1, 1.3, 2.356], [3, 2, 0.3, 0.0]]})),
+        "formation.matrix: the slots of robots 2 and 3 are 0.3 m apart; their bodies need 0.4 m "
+        "(robot.width)",
+    ),
+    (
+        "spacing closer than the bodies",
+        change(_set("formation", {"shape": "column", "spacing": 0.35})),
+        "formation.spacing: the slots of robots 1 and 2 are 0.35 m apart; their bodies need "
+        "0.4 m (robot.width)",
+    ),
+    (
         "matrix nRIDs do not match robots",
         change(_set("formation", {"matrix": [[1, 0, 0, 0], [2, 1, 1.3, 2.356]]})),
         "formation.matrix: nRIDs [1, 2] do not match the robots' nRIDs [1, 2, 3]",

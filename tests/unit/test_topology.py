@@ -166,7 +166,11 @@ def formations_and_live_sets(draw):
         phi = draw(st.floats(-math.pi, math.pi))
         cols.append([nrids[j], lead, l_d, phi])
     order = draw(st.permutations(range(n)))
-    m = FormationMatrix.from_columns([cols[k] for k in order])
+    try:
+        m = FormationMatrix.from_columns([cols[k] for k in order])
+    except FormationError as e:  # two robots in one slot: not a formation (test_formation.py)
+        assume("share a slot" not in str(e))
+        raise
     live = draw(st.sets(st.sampled_from(nrids), min_size=1))
     return m, frozenset(live)
 
