@@ -58,6 +58,8 @@ HEARTBEAT_S = 1.0  # [s] the leader republishes the formation state at least thi
 REASSIGN_S = 2.0  # [s] how often the leader reconsiders the slot assignment
 REASSIGN_GAIN = 0.7  # a new assignment must cut the squared travel below this fraction
 CHAIN_TRUST_M = 0.25  # [m] a chain leader this far off its slot lends its heading only partly
+CHAIN_FAR_M = 0.5  # [m] a chain leader this far off its slot is no reference (`_taking_up`)
+HEADING_TRUST_SPEED = 0.3  # fraction of v_max below which a chain leader's heading counts less
 STALE_S = 1.0  # [s] of simulated time without a pose: that robot is lost ...
 STALE_WALL_S = 0.5  # [s] ... if it is also this old in wall-clock time
 
@@ -99,6 +101,8 @@ class RobotBrain:
     _waiting_since: float | None = None
     next_in_line: bool = False
     _escape_sign: float = 0.0
+    _formation_key: tuple | None = None  # the formation being taken up (`_taking_up`) ...
+    _taken_up: bool = False  # ... and whether this robot has reached its slot in it once
     _nominal_key: frozenset[int] = frozenset()
     _plan: LeaderPlan | None = None
     _plan_inputs: tuple[SensorsMsg, dict[int, PoseMsg], set[int]] | None = None  # owed plan
@@ -284,6 +288,7 @@ class RobotBrain:
         if lead == 0 or lead not in fresh:
             self.error = 0.0
             return self._safe(Twist(0.0, 0.0), None, sensors), 0
+        lead = self._taking_up(cur, matrix, lead, fresh)
         lp = fresh[lead]
         # One-tick-old pose: extrapolate it to now along its own twist (eq. 2).
         age = max(0.0, self.t - lp.t)
@@ -298,6 +303,42 @@ class RobotBrain:
         goal = world_to_robot(self.pose, [target.x, target.y])
         return self._safe(cmd, goal, sensors), lead
 
+    def _taking_up(
+        self,
+        cur: FormationMsg | None,
+        matrix: FormationMatrix,
+        lead: int,
+        fresh: dict[int, PoseMsg],
+    ) -> int:
+        """The robot to track: the formation leader while this robot takes up a new
+        formation (until it is first within CHAIN_TRUST_M of its slot off the formation
+        leader) and while `lead` is far off its own slot (the error its pose reports above
+        CHAIN_FAR_M); `lead` (its chain) otherwise.
+
+        A chain leader still on its way is no reference: tracking it stacks its error onto
+        ours down the chain, and robots turn back for predecessors that are out of place
+        themselves. A column of seven took 390 s to form and cross a 10 m passage, and nine
+        never formed one (docs/decisions.md). Settled, a robot follows its chain as the
+        paper's does: a column then follows the path through turns, where slots off the
+        formation leader would cut the corners. The formation leader's pose comes from the
+        network, so it needs no line of sight."""
+        root = cur.leader if cur is not None else 0
+        key = None if cur is None else (cur.epoch, cur.leader, cur.sigma, cur.shape)
+        if key != self._formation_key:
+            self._formation_key, self._taken_up = key, False
+        if lead == root or root not in fresh or root not in matrix.nrids:
+            return lead
+        if self._taken_up and (lead not in fresh or fresh[lead].error <= CHAIN_FAR_M):
+            return lead
+        rp = fresh[root]
+        age = max(0.0, self.t - rp.t)
+        x, y, th = unicycle_step(rp.x, rp.y, rp.theta, rp.v, rp.omega, age)
+        l_d, phi_d = matrix.offset(self.nrid, root)
+        slot = virtual_follower(Pose2D(float(x), float(y), float(th)), l_d, phi_d)
+        if formation_error(self.pose, slot) <= CHAIN_TRUST_M:
+            self._taken_up = True
+        return root
+
     def _reference_heading(self, heading: float, lp: PoseMsg, fresh: dict[int, PoseMsg]) -> float:
         """Heading that orients the offset (eq. 13's theta_L), blended toward the formation
         leader's heading while the tracked robot is itself far from its slot.
@@ -310,6 +351,9 @@ class RobotBrain:
         if lp.role == "leader" or root not in fresh:
             return heading
         w = min(max(1.0 - (lp.error - CHAIN_TRUST_M) / CHAIN_TRUST_M, 0.0), 1.0)
+        # A robot standing or turning on the spot points anywhere: its heading is a path's
+        # tangent only while it drives (a column waiting for its tail swung targets around).
+        w *= min(abs(lp.v) / (HEADING_TRUST_SPEED * self.mission.robot.v_max), 1.0)
         base = fresh[root].theta
         return float(wrap_angle(base + w * wrap_angle(heading - base)))
 

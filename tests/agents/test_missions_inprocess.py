@@ -54,6 +54,20 @@ def test_two_successive_leader_losses_leave_three_to_finish(tmp_path):
     assert sorted(run.formation.matrix.nrids) == [3, 4, 5]
 
 
+SCENARIOS = Path(__file__).parent / "scenarios"
+
+
+@pytest.mark.parametrize("name", ["seven-into-column", "nine-wedge-corridor"])
+def test_a_large_team_forms_a_column_and_crosses_within_the_duration(tmp_path, name):
+    """Followers steer by the formation leader until they have taken up the new shape
+    (`RobotBrain._taking_up`): tracking chain leaders still on their way, a column of seven
+    needed 390 s here and nine never formed one."""
+    run, rep, done = _fly(str(SCENARIOS / f"{name}.yaml"), {}, tmp_path)
+    assert done, f"mission not completed by t = {run.sim.t:.0f} s"
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert 2 in [m["sigma"] for m in rep["modes"]]  # it did turn into a column
+
+
 def test_follower_loss_reforms_and_the_body_is_avoided(tmp_path):
     run, rep, done = _fly("narrow", {20.0: 3}, tmp_path)
     assert done
