@@ -46,7 +46,7 @@ import functools
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -59,6 +59,7 @@ from swarm.params import LidarSpec
 NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
 EXTENT_DIRECT_MAX = 48  # up to this many points, all pairs are cheaper than a convex hull
 OPEN_SIDE = -1  # cluster index of the open side of a side opening (Passage.clusters)
+GAP_SEEN_M = 0.1  # [m] a beam reading this much past a gap's segment saw through the gap
 
 
 def _frozen(a: ArrayLike) -> NDArray[np.float64]:
@@ -295,8 +296,21 @@ def measure_passage(
     shapes = np.array(geoms, dtype=object)
     if len(geoms) > 1:  # every neighbour pair's shortest segment in one call
         ends = shapely.get_coordinates(shapely.shortest_line(shapes[:-1], shapes[1:]))
-        for i, (a_l, b_l) in enumerate(ends.reshape(-1, 2, 2)):
+        ends = ends.reshape(-1, 2, 2)
+        # Only a gap a robot fits through is checked: a narrower one is no passage anyway.
+        wide = np.flatnonzero(np.hypot(*(ends[:, 1] - ends[:, 0]).T) >= robot_width_m)
+        unseen = set()
+        if len(wide):
+            occluded_beam = np.zeros(spec.beams, dtype=bool)
+            occluded_beam[hidden] = True
+            seen = _gaps_seen(ends[wide], ranges, occluded_beam, spec, pose.theta - heading_rad)
+            unseen = set(wide[~seen].tolist())
+        for i, (a_l, b_l) in enumerate(ends):
             p = passage(a_l, b_l, (i, i + 1))
+            if i in unseen:
+                # No beam went through: one surface seen at a grazing angle, whose hits lie
+                # farther apart than the clustering gap (a wall's corner looked like a gap).
+                p = replace(p, width_m=0.0)
             neighbours.append(p)
             x = _crossing_x(a_l, b_l)
             if x is not None and 0 < x < look_ahead_m:
@@ -360,6 +374,36 @@ def measure_passage(
         blocked=blocked,
         far_end=far_end,
     )
+
+
+def _gaps_seen(
+    ends: NDArray[np.float64],
+    ranges: ArrayLike,
+    occluded: NDArray[np.bool_],
+    spec: LidarSpec,
+    beam_offset_rad: float,
+) -> NDArray[np.bool_]:
+    """Whether each gap (P, 2, 2) may be open: its segment a-b [m] in the path frame, beams at
+    spec.angles() + beam_offset_rad there. A beam that crosses a-b strictly between its ends
+    and reads farther than the crossing (or hit nothing) saw free space in the gap; one that
+    hit a robot (`occluded`, per beam) leaves it unknown, which counts as open. A gap no beam
+    crossed at all was not seen."""
+    r = np.asarray(ranges, dtype=float).reshape(-1)
+    unit = spec.unit_vectors()  # cached: rotated into the path frame, not recomputed
+    c, s = math.cos(beam_offset_rad), math.sin(beam_offset_rad)
+    dx = c * unit[:, 0] - s * unit[:, 1]
+    dy = s * unit[:, 0] + c * unit[:, 1]
+    ax, ay = ends[:, 0, 0:1], ends[:, 0, 1:2]  # (P, 1)
+    ex, ey = ends[:, 1, 0:1] - ax, ends[:, 1, 1:2] - ay
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = dx * ey - dy * ex  # cross(d, e), (P, B)
+        t = (ax * ey - ay * ex) / den  # along the beam [m]
+        u = (ax * dy - ay * dx) / den  # along a-b, 0..1
+        crossing = (t > 0) & (u > 0) & (u < 1)
+        # A beam that hit nothing saw free space up to its range: past a gap at its edge too.
+        no_hit = r >= spec.range_m - NO_HIT_EPS_M
+        past = (r > t + GAP_SEEN_M) | (no_hit & (t < spec.range_m))
+    return (crossing & (past | occluded)).any(axis=1)
 
 
 def _multipoint(points: NDArray[np.float64]) -> shapely.Geometry:
