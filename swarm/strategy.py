@@ -325,6 +325,7 @@ def step_mode(
     path_dir_rad: float,
     follower_xy: Mapping[int, ArrayLike],
     robot_width_m: float,
+    noise_tol_m: float = 0.0,
 ) -> ModeState:
     """Apply `decision` with hysteresis (DESIGN.md §4: restore only past the narrow zone).
 
@@ -332,7 +333,8 @@ def step_mode(
     width (then scatter tighter than keep at equal width):
 
     - blocked: applied at once, keeping the held geometry (the formation stops as it is);
-    - as tight or tighter: applied at once;
+    - as tight or tighter: applied at once; the same σ and shape tighter by less than
+      `noise_tol_m` keeps the held geometry (its matrix, scale and reason);
     - looser (a wider formation, or scatter -> keep): applied only when every follower (and
       the leader) has passed the zone end by at least robot_width_m, along path_dir or along
       the zone's own direction (`ModeState.zone_dir`); until then the held decision stays (and
@@ -369,6 +371,13 @@ def step_mode(
     if tighter_or_equal:
         if decision.sigma == KEEP:
             return ModeState(decision, None, decision)
+        same = (decision.sigma, decision.shape) == (held.sigma, held.shape)
+        if same and noise_tol_m > 0.0 and new_key[0] > held_key[0] - noise_tol_m:
+            # The same formation, tighter only by the lidar's noise: D_max is a minimum over
+            # noisy hits, and taking each tick's at once would ratchet the scale down with
+            # every new low (a 2.6 m corridor: 25 shrinks in 30 s with 0.02 m noise). The
+            # geometry stays; the passage's waypoint and ratio are this tick's.
+            decision = replace(decision, matrix=held.matrix, scale=held.scale, reason=held.reason)
         zone, zone_dir = extended(state.zone_end, here)
         return ModeState(decision, zone, decision, zone_dir)
     if state.zone_end is not None:

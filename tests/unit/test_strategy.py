@@ -252,6 +252,38 @@ def test_shrink_applies_at_once_and_restore_waits_for_the_last_follower():
     assert s.applied.sigma == KEEP and s.applied.matrix == TRIANGLE and s.zone_end is None
 
 
+def test_a_shrink_tighter_only_by_the_noise_keeps_its_geometry():
+    """With a noisy lidar each tick's D_max is a new sample of a minimum: taken at once, the
+    scale would ratchet down with every new low. Within noise_tol_m the geometry stays and
+    the waypoint is this tick's; beyond it, the tighter shrink applies."""
+    s = initial_mode(TRIANGLE, "triangle", 1.3, D_R)
+    followers = {2: (6.0, 1.0), 3: (6.0, -1.0)}
+
+    def shrink(d_max, wp_y=0.0):
+        return step_mode(
+            s,
+            decide(d_max, waypoint=(10.0, wp_y)),
+            leader_xy=(8.0, 0.0),
+            path_dir_rad=PATH,
+            follower_xy=followers,
+            robot_width_m=D_R,
+            noise_tol_m=0.06,
+        )
+
+    s = shrink(4.2)
+    first = s.applied
+    assert first.sigma == ISOMORPHIC
+    s = shrink(4.16, wp_y=0.05)  # 4 cm tighter: noise
+    assert (s.applied.matrix, s.applied.scale, s.applied.reason) == (
+        first.matrix,
+        first.scale,
+        first.reason,
+    )
+    assert s.applied.waypoint == (10.0, 0.05) and s.applied.d_max == 4.16
+    s = shrink(4.1)  # 10 cm tighter than the geometry held: a narrower passage
+    assert s.applied.scale < first.scale
+
+
 WEST, NORTH, EAST = math.pi, math.pi / 2, 0.0
 
 
