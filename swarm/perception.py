@@ -46,6 +46,7 @@ import functools
 import itertools
 import math
 from collections.abc import Callable
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -293,13 +294,13 @@ def measure_passage(
 
     neighbours: list[Passage] = []
     crossing: list[Passage] = []
+    unseen: set[int] = set()  # i: no beam went between clusters i and i + 1 (`_gaps_seen`)
     shapes = np.array(geoms, dtype=object)
     if len(geoms) > 1:  # every neighbour pair's shortest segment in one call
         ends = shapely.get_coordinates(shapely.shortest_line(shapes[:-1], shapes[1:]))
         ends = ends.reshape(-1, 2, 2)
         # Only a gap a robot fits through is checked: a narrower one is no passage anyway.
         wide = np.flatnonzero(np.hypot(*(ends[:, 1] - ends[:, 0]).T) >= robot_width_m)
-        unseen = set()
         if len(wide):
             occluded_beam = np.zeros(spec.beams, dtype=bool)
             occluded_beam[hidden] = True
@@ -318,6 +319,11 @@ def measure_passage(
 
     path_line = _path_line(float(look_ahead_m))
     straddling = np.flatnonzero(shapely.intersects(shapes, path_line)).tolist()
+    # Two clusters with no beam between them are one obstacle: it straddles the path if the
+    # path runs between them.
+    for p in crossing:
+        if p.clusters[0] in unseen:
+            straddling = sorted({*straddling, *p.clusters})
     passable = [p for p in crossing if p.width_m >= robot_width_m]
     on_path = bool(crossing or straddling)
 
@@ -327,7 +333,7 @@ def measure_passage(
         bottleneck = min(passable, key=lambda p: p.width_m)
     elif on_path:
         candidates += _side_openings(
-            locals_, geoms, straddling, band, robot_width_m, passage, local
+            locals_, geoms, straddling, band, robot_width_m, passage, local, unseen
         )
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
@@ -426,17 +432,29 @@ def _side_openings(
     robot_width_m: float,
     passage: Callable[[ArrayLike, ArrayLike, tuple[int, int]], Passage],
     all_hits: NDArray[np.float64],
+    unseen: AbstractSet[int] = frozenset(),
 ) -> list[Passage]:
     """Openings beside the outermost dead-ahead clusters, bounded by the band edge; only those
-    in sight: no hit of the whole scan (inside the window or not) near the way there."""
+    in sight: no hit of the whole scan (inside the window or not) near the way there.
+
+    Clusters with no beam between them (`unseen`: i for the gap between i and i + 1) are one
+    obstacle: the outermost is the last of such a run, and the opening starts beyond all of
+    it (a block's far face seen edge-on splits from its near face)."""
     out: list[Passage] = []
     if not straddling:
         return out
     n = len(geoms)
     for i, side in ((straddling[0], -1.0), (straddling[-1], 1.0)):
-        if (side < 0 and i != 0) or (side > 0 and i != n - 1):
+        j = i  # the run of clusters that make one obstacle with i, out to the side
+        if side < 0:
+            while j > 0 and (j - 1) in unseen:
+                j -= 1
+        else:
+            while j < n - 1 and j in unseen:
+                j += 1
+        if (side < 0 and j != 0) or (side > 0 and j != n - 1):
             continue  # a neighbour on that side: the neighbour passage covers it
-        q = locals_[i]
+        q = np.vstack(locals_[min(i, j) : max(i, j) + 1])
         k = int(np.argmin(q[:, 1])) if side < 0 else int(np.argmax(q[:, 1]))
         a = q[k]
         b = np.array([a[0], side * band])

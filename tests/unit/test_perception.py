@@ -254,6 +254,18 @@ def test_a_surface_seen_at_a_grazing_angle_is_no_gap():
         assert not block.buffer(D_R / 2).contains(Point(*rep.waypoint))
 
 
+def test_a_path_between_hits_of_one_block_still_finds_the_opening_beside_it():
+    """Beside the corner the path runs between the block's near face and two far-face hits
+    with no beam between them: that obstacle straddles the path, and the opening beyond its
+    lowest hit is found (it used to be "blocked", widest passage 0.00 m)."""
+    block = box(10.5, -1.0, 13.5, 2.0)
+    pose = Pose2D(6.37, -1.36, -0.349)
+    rep = measure(pose, [block], heading_rad=0.077, look_ahead_m=8.0)
+    assert not rep.blocked
+    assert rep.passage.clusters[1] == OPEN_SIDE
+    assert rep.waypoint[1] < -1.0 - D_R / 2  # below the block, the side the robot is on
+
+
 def test_a_gap_seen_through_keeps_its_width():
     posts = [Point(6.0, 0.9).buffer(0.1), Point(6.0, -0.9).buffer(0.1)]
     rep = measure(Pose2D(0, 0, 0), posts)
