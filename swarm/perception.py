@@ -46,8 +46,7 @@ import functools
 import itertools
 import math
 from collections.abc import Callable
-from collections.abc import Set as AbstractSet
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
@@ -60,7 +59,6 @@ from swarm.params import LidarSpec
 NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
 EXTENT_DIRECT_MAX = 48  # up to this many points, all pairs are cheaper than a convex hull
 OPEN_SIDE = -1  # cluster index of the open side of a side opening (Passage.clusters)
-GAP_SEEN_M = 0.1  # [m] a beam reading this much past a gap's segment saw through the gap
 
 
 def _frozen(a: ArrayLike) -> NDArray[np.float64]:
@@ -294,24 +292,11 @@ def measure_passage(
 
     neighbours: list[Passage] = []
     crossing: list[Passage] = []
-    unseen: set[int] = set()  # i: no beam went between clusters i and i + 1 (`_gaps_seen`)
     shapes = np.array(geoms, dtype=object)
     if len(geoms) > 1:  # every neighbour pair's shortest segment in one call
         ends = shapely.get_coordinates(shapely.shortest_line(shapes[:-1], shapes[1:]))
-        ends = ends.reshape(-1, 2, 2)
-        # Only a gap a robot fits through is checked: a narrower one is no passage anyway.
-        wide = np.flatnonzero(np.hypot(*(ends[:, 1] - ends[:, 0]).T) >= robot_width_m)
-        if len(wide):
-            occluded_beam = np.zeros(spec.beams, dtype=bool)
-            occluded_beam[hidden] = True
-            seen = _gaps_seen(ends[wide], ranges, occluded_beam, spec, pose.theta - heading_rad)
-            unseen = set(wide[~seen].tolist())
-        for i, (a_l, b_l) in enumerate(ends):
+        for i, (a_l, b_l) in enumerate(ends.reshape(-1, 2, 2)):
             p = passage(a_l, b_l, (i, i + 1))
-            if i in unseen:
-                # No beam went through: one surface seen at a grazing angle, whose hits lie
-                # farther apart than the clustering gap (a wall's corner looked like a gap).
-                p = replace(p, width_m=0.0)
             neighbours.append(p)
             x = _crossing_x(a_l, b_l)
             if x is not None and 0 < x < look_ahead_m:
@@ -319,11 +304,6 @@ def measure_passage(
 
     path_line = _path_line(float(look_ahead_m))
     straddling = np.flatnonzero(shapely.intersects(shapes, path_line)).tolist()
-    # Two clusters with no beam between them are one obstacle: it straddles the path if the
-    # path runs between them.
-    for p in crossing:
-        if p.clusters[0] in unseen:
-            straddling = sorted({*straddling, *p.clusters})
     passable = [p for p in crossing if p.width_m >= robot_width_m]
     on_path = bool(crossing or straddling)
 
@@ -333,7 +313,7 @@ def measure_passage(
         bottleneck = min(passable, key=lambda p: p.width_m)
     elif on_path:
         candidates += _side_openings(
-            locals_, geoms, straddling, band, robot_width_m, passage, local, unseen
+            locals_, geoms, straddling, band, robot_width_m, passage, local
         )
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
@@ -382,36 +362,6 @@ def measure_passage(
     )
 
 
-def _gaps_seen(
-    ends: NDArray[np.float64],
-    ranges: ArrayLike,
-    occluded: NDArray[np.bool_],
-    spec: LidarSpec,
-    beam_offset_rad: float,
-) -> NDArray[np.bool_]:
-    """Whether each gap (P, 2, 2) may be open: its segment a-b [m] in the path frame, beams at
-    spec.angles() + beam_offset_rad there. A beam that crosses a-b strictly between its ends
-    and reads farther than the crossing (or hit nothing) saw free space in the gap; one that
-    hit a robot (`occluded`, per beam) leaves it unknown, which counts as open. A gap no beam
-    crossed at all was not seen."""
-    r = np.asarray(ranges, dtype=float).reshape(-1)
-    unit = spec.unit_vectors()  # cached: rotated into the path frame, not recomputed
-    c, s = math.cos(beam_offset_rad), math.sin(beam_offset_rad)
-    dx = c * unit[:, 0] - s * unit[:, 1]
-    dy = s * unit[:, 0] + c * unit[:, 1]
-    ax, ay = ends[:, 0, 0:1], ends[:, 0, 1:2]  # (P, 1)
-    ex, ey = ends[:, 1, 0:1] - ax, ends[:, 1, 1:2] - ay
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = dx * ey - dy * ex  # cross(d, e), (P, B)
-        t = (ax * ey - ay * ex) / den  # along the beam [m]
-        u = (ax * dy - ay * dx) / den  # along a-b, 0..1
-        crossing = (t > 0) & (u > 0) & (u < 1)
-        # A beam that hit nothing saw free space up to its range: past a gap at its edge too.
-        no_hit = r >= spec.range_m - NO_HIT_EPS_M
-        past = (r > t + GAP_SEEN_M) | (no_hit & (t < spec.range_m))
-    return (crossing & (past | occluded)).any(axis=1)
-
-
 def _multipoint(points: NDArray[np.float64]) -> shapely.Geometry:
     return shapely.MultiPoint(points) if len(points) else shapely.GeometryCollection()
 
@@ -432,29 +382,17 @@ def _side_openings(
     robot_width_m: float,
     passage: Callable[[ArrayLike, ArrayLike, tuple[int, int]], Passage],
     all_hits: NDArray[np.float64],
-    unseen: AbstractSet[int] = frozenset(),
 ) -> list[Passage]:
     """Openings beside the outermost dead-ahead clusters, bounded by the band edge; only those
-    in sight: no hit of the whole scan (inside the window or not) near the way there.
-
-    Clusters with no beam between them (`unseen`: i for the gap between i and i + 1) are one
-    obstacle: the outermost is the last of such a run, and the opening starts beyond all of
-    it (a block's far face seen edge-on splits from its near face)."""
+    in sight: no hit of the whole scan (inside the window or not) near the way there."""
     out: list[Passage] = []
     if not straddling:
         return out
     n = len(geoms)
     for i, side in ((straddling[0], -1.0), (straddling[-1], 1.0)):
-        j = i  # the run of clusters that make one obstacle with i, out to the side
-        if side < 0:
-            while j > 0 and (j - 1) in unseen:
-                j -= 1
-        else:
-            while j < n - 1 and j in unseen:
-                j += 1
-        if (side < 0 and j != 0) or (side > 0 and j != n - 1):
+        if (side < 0 and i != 0) or (side > 0 and i != n - 1):
             continue  # a neighbour on that side: the neighbour passage covers it
-        q = np.vstack(locals_[min(i, j) : max(i, j) + 1])
+        q = locals_[i]
         k = int(np.argmin(q[:, 1])) if side < 0 else int(np.argmax(q[:, 1]))
         a = q[k]
         b = np.array([a[0], side * band])

@@ -68,14 +68,6 @@ def test_a_large_team_forms_a_column_and_crosses_within_the_duration(tmp_path, n
     assert 2 in [m["sigma"] for m in rep["modes"]]  # it did turn into a column
 
 
-def test_a_block_on_the_way_is_passed_beside(tmp_path):
-    """No route around it: the leader takes the opening beside the block that it sees."""
-    run, rep, done = _fly(str(SCENARIOS / "block-on-the-way.yaml"), {}, tmp_path)
-    assert done, f"mission not completed by t = {run.sim.t:.0f} s"
-    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
-    assert -1 not in [m["sigma"] for m in rep["modes"]]  # never blocked on the way
-
-
 def test_follower_loss_reforms_and_the_body_is_avoided(tmp_path):
     run, rep, done = _fly("narrow", {20.0: 3}, tmp_path)
     assert done

@@ -239,40 +239,6 @@ def test_lone_obstacle_dead_ahead_detours_beside_it():
     assert rep.waypoint[1] > 0.3 + D_R / 2
 
 
-def test_a_surface_seen_at_a_grazing_angle_is_no_gap():
-    """Beside a block's corner its far face is seen edge-on: consecutive beams hit it farther
-    apart than the clustering gap, so it splits into two clusters. No beam went between them,
-    so their gap is not a passage (it used to be one 1.02 m wide, and the leader steered into
-    the block's corner)."""
-    block = box(10.5, -1.0, 13.5, 2.0)
-    pose = Pose2D(8.17, -1.07, -0.66)
-    rep = measure(pose, [block], heading_rad=0.067, look_ahead_m=8.0)
-    between = [p for p in rep.passages if OPEN_SIDE not in p.clusters]
-    assert between, "the block's hits no longer split: this test no longer tests the rule"
-    assert [p.width_m for p in between] == [0.0] * len(between)
-    if rep.waypoint is not None:
-        assert not block.buffer(D_R / 2).contains(Point(*rep.waypoint))
-
-
-def test_a_path_between_hits_of_one_block_still_finds_the_opening_beside_it():
-    """Beside the corner the path runs between the block's near face and two far-face hits
-    with no beam between them: that obstacle straddles the path, and the opening beyond its
-    lowest hit is found (it used to be "blocked", widest passage 0.00 m)."""
-    block = box(10.5, -1.0, 13.5, 2.0)
-    pose = Pose2D(6.37, -1.36, -0.349)
-    rep = measure(pose, [block], heading_rad=0.077, look_ahead_m=8.0)
-    assert not rep.blocked
-    assert rep.passage.clusters[1] == OPEN_SIDE
-    assert rep.waypoint[1] < -1.0 - D_R / 2  # below the block, the side the robot is on
-
-
-def test_a_gap_seen_through_keeps_its_width():
-    posts = [Point(6.0, 0.9).buffer(0.1), Point(6.0, -0.9).buffer(0.1)]
-    rep = measure(Pose2D(0, 0, 0), posts)
-    [p] = [p for p in rep.passages if OPEN_SIDE not in p.clusters]
-    assert p.width_m == pytest.approx(1.6, abs=beam_gap_m(6.0))
-
-
 def test_dead_end_is_blocked():
     u_turn = [*corridor(3.0, length_m=5.0), LineString([(5.0, -1.5), (5.0, 1.5)])]
     rep = measure(Pose2D(0, 0, 0), u_turn)
