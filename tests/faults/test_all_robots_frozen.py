@@ -14,15 +14,12 @@ import signal
 import subprocess
 import sys
 import threading
-import time
-from pathlib import Path
 
 import pytest
 import zenoh
 
 from launcher.up import end_process, spawn
 from sim_world.scenario import load_scenario
-from sim_world.world import ResumeError, read_checkpoint
 from swarm.keys import Keys, nrid_from_key
 from swarm.transport import (
     ZenohOptions,
@@ -32,27 +29,13 @@ from swarm.transport import (
     local_robot_args,
     open_session,
 )
+from tests.support.checkpoints import checkpoint_tick, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 SWARM_ID = "freeze-test"
 LEASE_MS = 1000
 FREEZE_AT_TICK = 100  # the robots are stopped after this many ticks (10 s of the mission)
-
-
-def _wait_for(predicate, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)  # polling a file the world writes
-
-
-def _checkpoint_tick(run: Path) -> int:
-    try:
-        return int(read_checkpoint(run)["sim"]["tick"])
-    except (ResumeError, KeyError):
-        return -1
 
 
 def test_a_world_that_lost_every_robot_waits_for_them_and_the_mission_goes_on(tmp_path):
@@ -97,7 +80,7 @@ def test_a_world_that_lost_every_robot_waits_for_them_and_the_mission_goes_on(tm
         for s in sc.mission.starts:
             cmd = [*cli, "robot", "--nrid", str(s.nrid), *local_robot_args(port), *common]
             procs.append(spawn(cmd, tmp_path / f"robot{s.nrid}.log"))
-        _wait_for(lambda: _checkpoint_tick(run) >= FREEZE_AT_TICK, 120, "the world to run")
+        wait_for(lambda: checkpoint_tick(run) >= FREEZE_AT_TICK, 120, "the world to run")
         with open_session(watcher) as session:
             keys = Keys(SWARM_ID)
             session.liveliness().declare_subscriber(keys.all_alive, direct(on_alive), history=True)

@@ -12,35 +12,18 @@ import json
 import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from launcher.up import end_process, spawn
 from sim_world.scenario import load_scenario
-from sim_world.world import ResumeError, read_checkpoint
 from swarm.transport import free_tcp_port, local_robot_args
+from tests.support.checkpoints import checkpoint_tick, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 KILL_AT_TICK = 150  # the world dies after this many ticks (15 s of the mission)
-
-
-def _wait_for(predicate, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)  # polling a file the world writes
-
-
-def _checkpoint_tick(run: Path) -> int:
-    try:
-        return int(read_checkpoint(run)["sim"]["tick"])
-    except (ResumeError, KeyError):
-        return -1
 
 
 def test_world_restart_resumes_from_checkpoint_and_mission_continues(tmp_path):
@@ -66,10 +49,10 @@ def test_world_restart_resumes_from_checkpoint_and_mission_continues(tmp_path):
                     tmp_path / f"robot{s.nrid}.log",
                 )
             )
-        _wait_for(lambda: _checkpoint_tick(run) >= KILL_AT_TICK, 120, "the world to run")
+        wait_for(lambda: checkpoint_tick(run) >= KILL_AT_TICK, 120, "the world to run")
         world.send_signal(signal.SIGKILL)
         world.wait(10)
-        died_at = _checkpoint_tick(run)
+        died_at = checkpoint_tick(run)
         robots = procs[1:]
         assert all(p.poll() is None for p in robots), "robots must outlive the world"
 
