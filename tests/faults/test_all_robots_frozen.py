@@ -21,6 +21,7 @@ import zenoh
 from launcher.up import end_process, spawn
 from sim_world.scenario import load_scenario
 from swarm.keys import Keys, nrid_from_key
+from swarm.messages import EventMsg, decode
 from swarm.transport import (
     ZenohOptions,
     direct,
@@ -47,8 +48,7 @@ def test_a_world_that_lost_every_robot_waits_for_them_and_the_mission_goes_on(tm
     common = ["--swarm-id", SWARM_ID, "--no-multicast", "--lease-ms", str(LEASE_MS)]
     cli = [sys.executable, "-m", "launcher.cli"]
     world_cmd = [*cli, "world", "--listen", f"tcp/127.0.0.1:{port}", "--no-record", *common]
-    # A client of the world sees the robots' tokens through the world only: they go for it
-    # when they go for the world.
+    # A client of the world: it hears the robots' tokens, and the world's events.
     watcher = ZenohOptions(
         mode="client",
         connect=(local_connect_endpoint(port),),
@@ -73,6 +73,17 @@ def test_a_world_that_lost_every_robot_waits_for_them_and_the_mission_goes_on(tm
             if not changed.wait_for(lambda: tokens == want, timeout=30):
                 pytest.fail(f"timed out waiting for {what}: tokens {sorted(tokens)}")
 
+    lost: set[str] = set()  # the world's own "robot N lost" events
+
+    def on_event(sample: zenoh.Sample) -> None:
+        msg = decode(EventMsg, sample.payload.to_bytes())
+        if msg.source == "world" and msg.kind == "robot_lost":
+            with changed:
+                lost.add(msg.text)
+                changed.notify_all()
+
+    every_one_lost = {f"robot {n} lost" for n in nrids}
+
     procs: list[subprocess.Popen] = []
     world = spawn([*world_cmd, "--scenario", "open-field", "--out", str(run)], tmp_path / "w.log")
     procs.append(world)
@@ -84,12 +95,17 @@ def test_a_world_that_lost_every_robot_waits_for_them_and_the_mission_goes_on(tm
         with open_session(watcher) as session:
             keys = Keys(SWARM_ID)
             session.liveliness().declare_subscriber(keys.all_alive, direct(on_alive), history=True)
+            session.declare_subscriber(keys.events, direct(on_event))
             wait_tokens(nrids, "every robot's token through the world")
             robots = procs[1:]
             for p in robots:
                 p.send_signal(signal.SIGSTOP)
             try:
-                wait_tokens(set(), "the world to lose every stopped robot")
+                # The world itself must have taken every robot for lost (it polls the tokens
+                # once a tick): thawed earlier, one could be back before it noticed.
+                with changed:
+                    if not changed.wait_for(lambda: lost >= every_one_lost, timeout=30):
+                        pytest.fail(f"the world lost only {sorted(lost)}")
             finally:
                 for p in robots:
                     p.send_signal(signal.SIGCONT)
@@ -100,9 +116,9 @@ def test_a_world_that_lost_every_robot_waits_for_them_and_the_mission_goes_on(tm
             end_process(p, grace_s=3.0)
 
     events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
-    lost = {e["text"] for e in events if e["kind"] == "robot_lost"}
+    logged_lost = {e["text"] for e in events if e["kind"] == "robot_lost"}
     back = {e["text"] for e in events if e["kind"] == "robot_back"}
-    assert lost == {f"robot {n} lost" for n in nrids}
+    assert logged_lost == every_one_lost
     assert back == {f"robot {n} is back" for n in nrids}
     assert report["outcome"] == "goal reached"
     assert report["success"] is True
