@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import itertools
 import json
 import math
 import os
@@ -389,6 +390,13 @@ def _written_since(path: Path, since: float) -> bool:
         return False
 
 
+def sigma_sequence(modes: list[dict]) -> str:
+    """The report's modes as σ values in order, a re-scaled mode of the same σ once (the
+    report keeps every one): "0 → 1 → 2 → 0", "-" for none."""
+    sigmas = [sigma for sigma, _ in itertools.groupby(m["sigma"] for m in modes)]
+    return " → ".join(map(str, sigmas)) or "-"
+
+
 def print_summary(console: Console, report: dict, out: Path) -> None:
     table = Table(title=f"swarm up: {report['scenario']}", show_header=False)
     ok = "[green]yes[/green]" if report["success"] else "[red]no[/red]"
@@ -400,8 +408,7 @@ def print_summary(console: Console, report: dict, out: Path) -> None:
     table.add_row(
         "min clearance / separation", f"{report['min_clearance']} m / {report['min_separation']} m"
     )
-    seq = " → ".join(str(m["sigma"]) for m in report["modes"]) or "-"
-    table.add_row("σ sequence", seq)
+    table.add_row("σ sequence", sigma_sequence(report["modes"]))
     table.add_row("leaders", ", ".join(f"{x['nrid']}@{x['t']:.0f}s" for x in report["leaders"]))
     table.add_row("final formation error", f"{report['formation_error']['final_max']:.3f} m")
     console.print(table)
