@@ -289,7 +289,7 @@ class RobotBrain:
         if lead == 0 or lead not in fresh:
             self.error = 0.0
             return self._safe(Twist(0.0, 0.0), None, sensors), 0
-        lead = self._taking_up(cur, matrix, lead, fresh)
+        chain_lead, lead = lead, self._taking_up(cur, matrix, lead, fresh)
         lp = fresh[lead]
         # One-tick-old pose: extrapolate it to now along its own twist (eq. 2).
         age = max(0.0, self.t - lp.t)
@@ -298,6 +298,8 @@ class RobotBrain:
         l_d, phi_d = matrix.offset(self.nrid, lead)
         target = virtual_follower(leader_pose, l_d, phi_d)
         self.error = formation_error(self.pose, target)
+        if lead != chain_lead and self.error <= CHAIN_TRUST_M:
+            self._taken_up = True  # in its slot off the formation leader (`_taking_up`)
         cmd = follow_command(
             self.pose, leader_pose, Twist(lp.v, lp.omega), l_d, phi_d, self.gains, self.limits
         )
@@ -331,14 +333,7 @@ class RobotBrain:
             return lead
         if self._taken_up and (lead not in fresh or fresh[lead].error <= CHAIN_FAR_M):
             return lead
-        rp = fresh[root]
-        age = max(0.0, self.t - rp.t)
-        x, y, th = unicycle_step(rp.x, rp.y, rp.theta, rp.v, rp.omega, age)
-        l_d, phi_d = matrix.offset(self.nrid, root)
-        slot = virtual_follower(Pose2D(float(x), float(y), float(th)), l_d, phi_d)
-        if formation_error(self.pose, slot) <= CHAIN_TRUST_M:
-            self._taken_up = True
-        return root
+        return root  # `_follow` marks the formation taken up once this robot is in its slot
 
     def _reference_heading(self, heading: float, lp: PoseMsg, fresh: dict[int, PoseMsg]) -> float:
         """Heading that orients the offset (eq. 13's theta_L), blended toward the formation

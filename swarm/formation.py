@@ -115,10 +115,8 @@ class FormationMatrix:
                 "(the leader relation must be a tree rooted at the formation leader)"
             )
         if n > 1:
-            gap = np.hypot(*(slots[:, None, :] - slots[None, :, :]).transpose(2, 0, 1))
-            gap[np.tril_indices(n)] = np.inf
-            a, b = np.unravel_index(int(np.argmin(gap)), gap.shape)
-            if gap[a, b] < SLOT_GAP_MIN_M:
+            a, b, gap = _closest_pair(slots)
+            if gap < SLOT_GAP_MIN_M:
                 # Two robots sent to one place: no shrink keeps them apart (eq. 31's s_min is
                 # d_r' over the smallest slot distance), and they would only push each other.
                 raise FormationError(
@@ -272,25 +270,28 @@ def formation_width(matrix: FormationMatrix, robot_width_m: float) -> float:
     return lateral_spread(matrix) + robot_width_m
 
 
+def _closest_pair(slots: NDArray[np.float64]) -> tuple[int, int, float]:
+    """(row, row, distance [m]) of the two closest of `slots` (n, 2); (-1, -1, inf) below two."""
+    n = len(slots)
+    if n < 2:
+        return -1, -1, math.inf
+    d = np.hypot(slots[:, None, 0] - slots[None, :, 0], slots[:, None, 1] - slots[None, :, 1])
+    d[np.tril_indices(n)] = np.inf
+    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
+    return int(a), int(b), float(d[a, b])
+
+
 def min_slot_distance(matrix: FormationMatrix) -> float:
     """Smallest distance between two slots [m] (inf for a single robot)."""
-    s = matrix.slots()
-    if len(s) < 2:
-        return math.inf
-    d = np.hypot(s[:, None, 0] - s[None, :, 0], s[:, None, 1] - s[None, :, 1])
-    d[np.diag_indices(len(s))] = np.inf
-    return float(d.min())
+    return _closest_pair(matrix.slots())[2]
 
 
 def closest_slots(matrix: FormationMatrix) -> tuple[int, int, float]:
     """(nRID, nRID, distance [m]) of the two closest slots; needs two robots or more."""
-    s = matrix.slots()
-    if len(s) < 2:
+    if matrix.n < 2:
         raise ValueError("closest_slots: needs at least two robots")
-    d = np.hypot(s[:, None, 0] - s[None, :, 0], s[:, None, 1] - s[None, :, 1])
-    d[np.tril_indices(len(s))] = np.inf
-    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
-    return matrix.nrids[a], matrix.nrids[b], float(d[a, b])
+    a, b, d = _closest_pair(matrix.slots())
+    return matrix.nrids[a], matrix.nrids[b], d
 
 
 def min_scale(matrix: FormationMatrix, robot_width_m: float) -> float:
