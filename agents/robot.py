@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from agents.brain import RobotBrain, TickOutput
+from agents.resume import RESUME_GAP_S, ResumeGrace
 from swarm.guard import FormationGuard, PoseGuard, RejectCounter, SensorsGuard, source_key
 from swarm.keys import Keys, nrid_from_key
 from swarm.kinematics import Pose2D
@@ -58,8 +59,6 @@ from swarm.transport import ZenohOptions, direct, open_session
 log = logging.getLogger("swarm.robot")
 
 MISSION_RETRY_S = 0.1  # [s] between queries while the world is not up yet
-RESUME_GAP_S = 0.5  # [s] wall clock without a tick: we may have been frozen or cut off
-RESUME_GRACE_S = 1.0  # [s] wall clock after such a gap in which staleness proves nothing
 FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
 PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
 IDLE_DRAIN_S = 0.05  # [s] while no sensors come, the mailboxes are still emptied this often
@@ -357,6 +356,7 @@ class RobotProcess:
         self.opts = opts
         self.keys = Keys(opts.swarm_id)
         self.inbox = _Inbox()
+        self.grace = ResumeGrace(nrid)
         self.stop = threading.Event()
         self.mission_timeout_s = mission_timeout_s
         self._mailboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
@@ -453,7 +453,7 @@ class RobotProcess:
             )
             why = self.formation_guard.check(
                 msg,
-                alive=ib.alive,
+                alive=ib.alive | self.grace.recalled,
                 obeyed_epoch=ib.obeyed_epoch,
                 peer_epoch=peer_epoch,
                 now_t=ib.now_t,
@@ -578,7 +578,6 @@ class RobotProcess:
             last_report_t = -REJECT_REPORT_S
             t = 0.0
             last_step_wall = time.monotonic()
-            grace_until = 0.0
             preloaded = threading.Event()
             if len(mission.nrids) - 1 <= ENUMERATE_MAX:
                 preloaded.set()  # slots are assigned without scipy: nothing to preload
@@ -621,7 +620,7 @@ class RobotProcess:
                 """One tick: the brain's act on the newest of `batch` (oldest first) after
                 dead reckoning through the others, the pose and the command out, then the
                 after-command work (on the planner thread for a leader)."""
-                nonlocal t, last_step_wall, grace_until, last_report_t
+                nonlocal t, last_step_wall, last_report_t
                 *skipped, sensors = batch
                 planner.wait(needed=True)  # the last tick's plan steers this one
                 for older in skipped:  # realtime: acting on the newest, every step counts
@@ -636,15 +635,15 @@ class RobotProcess:
                 for f in incoming:
                     brain.offer_formation(f)
                 if may_ask and must_ask_first():
+                    self.grace.begin(batch[0].tick)
                     # The world answers too, being connected to everyone.
                     for f in self._query_formation(session):
                         brain.offer_formation(f)
                     # Our peers' poses are old because *we* were away: until fresh ones
                     # arrive, robots whose token is up count as live, or we would take the
                     # lead from a leader we simply have not heard since.
-                    grace_until = time.monotonic() + RESUME_GRACE_S
-                if time.monotonic() < grace_until:
-                    ages = dict.fromkeys(ages, 0.0)
+                    self.grace.start(time.monotonic())
+                alive, ages = self.grace.view(time.monotonic(), sensors.tick, alive, ages)
                 out = brain.act(sensors, peers, alive, ages)
                 last_step_wall = time.monotonic()
                 if brain.next_in_line and not preloaded.is_set():

@@ -1,0 +1,107 @@
+"""A robot back from a freeze does not take the lead from the robot that replaced it
+(agents.resume). Found in CI: the frozen leader, thawed, obeyed its successor's state, then
+saw that successor's token go as its own timed-out links were made again, and took the lead
+back with a higher epoch."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.brain import RobotBrain
+from agents.resume import ResumeGrace
+from swarm.formation import library_shape
+from swarm.kinematics import Pose2D
+from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
+from swarm.params import LidarSpec, Mission, RobotParams, RobotStart
+from swarm.topology import rerooted
+
+LIDAR = LidarSpec(beams=360, range_m=8.0)
+COLUMN = library_shape("column", 3, 1.3)
+STARTS = tuple(RobotStart(n, -1.3 * (n - 1), 0.0, 0.0) for n in (1, 2, 3))
+FROZEN_AT, BACK_AT = 79, 133  # ticks: the world stepped on without robot 1 in between
+
+
+def _mission() -> Mission:
+    return Mission(
+        "resume", "default", 0.1, RobotParams(lidar=LIDAR), COLUMN, "column", 1.3, STARTS,
+        (50.0, 0.0),
+    )  # fmt: skip
+
+
+def _sensors(tick: int) -> SensorsMsg:
+    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, np.full(360, 8.0, dtype=np.float32))
+
+
+def _pose(nrid: int, tick: int, role: str, epoch: int) -> PoseMsg:
+    x = -1.3 * (nrid - 1)
+    return PoseMsg(nrid, tick, 0.1 * tick, x, 0.0, 0.0, 0.0, 0.0, role, 1, epoch, 0.0)
+
+
+def _successor_state(t: float) -> FormationMsg:
+    """Robot 2's state after it took over from the frozen robot 1."""
+    nominal = rerooted(COLUMN, {2, 3})
+    return FormationMsg(
+        epoch=2, leader=2, sigma=0, rho=1.0, d_max=8.0, scale=1.0, matrix=nominal,
+        shape="column", nominal=nominal, nominal_shape="column", spacing=1.3, waypoint=None,
+        goal=(50.0, 0.0), route=(), route_index=0, reason="take-over", t=t, stopped=False,
+    )  # fmt: skip
+
+
+def _frozen_leader() -> tuple[RobotBrain, ResumeGrace, dict[int, PoseMsg]]:
+    """Robot 1 led up to its freeze, and has now heard (by query) robot 2's new state."""
+    brain, grace = RobotBrain(_mission(), 1, Pose2D(0.0, 0.0, 0.0)), ResumeGrace(1)
+    everyone = {1, 2, 3}
+    peers: dict[int, PoseMsg] = {}
+    for tick in range(1, FROZEN_AT + 1):
+        peers = {n: _pose(n, tick - 1, "follower", 1) for n in (2, 3)}
+        alive, ages = grace.view(float(tick), tick, everyone, dict.fromkeys(peers, 0.0))
+        brain.step(_sensors(tick), peers, alive, ages)
+    assert brain.formation is not None and brain.formation.leader == 1
+    assert brain.offer_formation(_successor_state(0.1 * BACK_AT))
+    return brain, grace, peers
+
+
+def test_a_thawed_leader_follows_its_successor_while_its_links_come_back():
+    brain, grace, old_peers = _frozen_leader()
+    now = float(FROZEN_AT) + 5.0  # [s] wall clock: five seconds away
+    grace.begin(BACK_AT)
+    grace.start(now)
+    # Only our own token is up: the others' went with the links that timed out meanwhile.
+    alive, ages = grace.view(now, BACK_AT, {1}, dict.fromkeys(old_peers, 5.0))
+    assert alive == {1, 2, 3}
+    out = brain.step(_sensors(BACK_AT), old_peers, alive, ages)
+    assert out.pose.role == "follower" and out.pose.epoch == 2
+    assert not any(kind == "leader" for kind, _ in out.events)
+    assert out.formation is None  # publishes no state of its own
+
+
+def test_without_the_grace_the_same_robot_takes_the_lead_back():
+    """The premise of the test above: robot 1 alone in its own view leads, with epoch 3."""
+    brain, _, old_peers = _frozen_leader()
+    out = brain.step(_sensors(BACK_AT), old_peers, {1}, dict.fromkeys(old_peers, 5.0))
+    assert out.pose.role == "leader" and out.formation is not None
+    assert out.formation.epoch == 3
+
+
+def test_a_pause_of_the_world_recalls_no_token():
+    """The world waited (for another robot's lease): no tick was missed, so this robot was not
+    away, and a token that went while it waited went for good."""
+    grace = ResumeGrace(3)
+    grace.view(0.0, 10, {1, 2, 3}, {1: 0.0, 2: 0.0})
+    grace.begin(11)
+    grace.start(1.2)
+    alive, ages = grace.view(1.2, 11, {2, 3}, {1: 1.2, 2: 1.2})
+    assert alive == {2, 3}
+    assert ages == {1: 0.0, 2: 0.0}  # old poses still count as heard in the grace
+
+
+def test_the_recalled_tokens_count_only_in_the_grace():
+    grace = ResumeGrace(1, grace_s=1.0)
+    grace.view(0.0, 10, {1, 2, 3}, {})
+    grace.begin(50)
+    assert grace.recalled == {2, 3}
+    grace.start(5.0)
+    assert grace.view(5.5, 50, {1}, {2: 5.5})[0] == {1, 2, 3}
+    alive, ages = grace.view(6.1, 51, {1, 3}, {2: 6.1, 3: 0.01})
+    assert alive == {1, 3} and ages == {2: 6.1, 3: 0.01}
+    assert grace.recalled == frozenset()
