@@ -97,6 +97,8 @@ def cmd_world(args: argparse.Namespace) -> int:
         args.swarm_id = scenario.mission.swarm_id
     _positive(args.speed, "--speed", "a positive factor")
     _positive(args.startup_timeout, "--startup-timeout", "a positive number of seconds")
+    if not (math.isfinite(args.await_observer) and args.await_observer >= 0):
+        raise UsageError(f"--await-observer: expected seconds >= 0, got {args.await_observer}")
     out = _out_dir(args.out) or Path("runs") / scenario.name
     sensors_last = _nrid_list(args.sensors_last, "--sensors-last", scenario.mission.nrids)
     cfg = WorldConfig(
@@ -107,6 +109,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         speed=args.speed,
         seed=args.seed if args.seed is not None else 0,
         startup_timeout_s=args.startup_timeout,
+        await_observer_s=args.await_observer,
         record=not args.no_record,
         record_all_scans=args.record_all_scans,
         viewer_url=args.viewer_url,
@@ -264,6 +267,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     world.add_argument(
         "--viewer-url", default=None, metavar="URL", help="also stream to this rerun gRPC proxy"
+    )
+    world.add_argument(
+        "--await-observer",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="once the robots are up, wait up to S seconds for a subscriber of world/truth "
+        "before the first tick (swarm up: its faults are timed by the truth); 0 (default): "
+        "start at once",
     )
     world.add_argument(
         "--sensors-last",

@@ -61,6 +61,7 @@ from swarm.transport import (
 )
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "resume": signal.SIGCONT}
+OBSERVER_WAIT_S = 30.0  # [s] the world waits this long at most for our truth subscriber
 
 
 @dataclass
@@ -148,6 +149,8 @@ def run_up(cfg: UpConfig) -> int:
         "world", "--scenario", str(sc.path), "--out", str(out), *world_zenoh, *common
     )
     world_cmd += sensors_last_args(nrids, world_cpu, robot_cpus)
+    # Our session opens after the robots are spawned; the faults are timed by the truth we hear.
+    world_cmd += ["--await-observer", str(OBSERVER_WAIT_S)]
     if cfg.seed is not None:
         world_cmd += ["--seed", str(cfg.seed)]
     if cfg.realtime:

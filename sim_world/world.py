@@ -53,6 +53,7 @@ log = logging.getLogger("swarm.world")
 CHECKPOINT_SLOTS = ("checkpoint-a.json", "checkpoint-b.json")  # written in turn (CheckpointFile)
 CHECKPOINT_HISTORY = "checkpoint-history.f64"  # the per-tick history, appended (HistoryLog)
 LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still alive
+OBSERVER_POLL_S = 0.01  # [s] how often the start re-checks for a subscriber of the truth
 MAX_CHECKPOINT_EVENTS = 2000
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
@@ -75,6 +76,9 @@ class WorldConfig:
     cmd_timeout_s: float = 0.5  # [s] wall clock, lockstep: a late robot gets zero wheel speed
     stale_cmd_s: float = 0.5  # [s] wall clock, realtime watchdog
     startup_timeout_s: float = 30.0  # [s] wall clock to wait for the scenario's robots
+    # [s] wall clock to wait, once they are up, for a subscriber of the truth (`swarm up`'s
+    # launcher: it executes the scenario's faults from the truth's time); 0: none awaited
+    await_observer_s: float = 0.0
     resume: bool = False  # continue from the checkpoint in out_dir (`swarm world --resume`)
     record: bool = True  # write run.rrd (needs the viz extra) and the plots
     record_all_scans: bool = False  # every robot's lidar hits in the recording, not the leader's
@@ -327,6 +331,8 @@ class WorldProcess:
                 try:
                     outcome = self._wait_for_robots()
                     if outcome == "ready":
+                        outcome = self._wait_for_observer()
+                    if outcome == "ready":
                         outcome = self._loop()
                 finally:
                     self._publish.event(self.sim.t, "world", "end", outcome)
@@ -358,6 +364,24 @@ class WorldProcess:
             if self.cfg.record:
                 write_plots(self.cfg.out_dir, sc, report)  # never raises: the report is safe
         return 0 if report["success"] else 1
+
+    def _wait_for_observer(self) -> str:
+        """Hold the first tick until someone subscribes to the truth (bounded): the faults
+        `swarm up` executes are timed by it, and a launcher whose session came up after the
+        robots' would otherwise run them late, all at once (docs/decisions.md)."""
+        deadline = time.monotonic() + self.cfg.await_observer_s
+        while self.cfg.await_observer_s > 0 and not self._publish.truth_observed():
+            if self.stop_requested.is_set():
+                return "interrupted"
+            if time.monotonic() > deadline:
+                log.warning(
+                    "nobody subscribed to %s within %.0f s: starting without",
+                    self.keys.truth,
+                    self.cfg.await_observer_s,
+                )
+                break
+            self.stop_requested.wait(OBSERVER_POLL_S)
+        return "ready"
 
     def _wait_for_robots(self) -> str:
         need = set(self.cfg.scenario.mission.nrids) - self.dead
@@ -786,6 +810,10 @@ class _Publishers:
 
     def truth(self, msg: TruthMsg) -> None:
         self._truth.put(encode(msg))
+
+    def truth_observed(self) -> bool:
+        """Whether a subscriber of the truth is known to this session."""
+        return bool(self._truth.matching_status.matching)
 
     def event(self, t: float, source: str, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
