@@ -22,6 +22,7 @@ from swarm.control import (
     virtual_follower,
 )
 from swarm.formation import FormationMatrix, formation_width, library_shape, threshold_ratio
+from swarm.guard import max_ticks_per_step
 from swarm.kinematics import (
     Pose2D,
     Twist,
@@ -107,6 +108,7 @@ class RobotBrain:
     _nominal_key: frozenset[int] = frozenset()
     _plan: LeaderPlan | None = None
     _plan_inputs: tuple[SensorsMsg, dict[int, PoseMsg], set[int]] | None = None  # owed plan
+    _last_encoders: tuple[int, int, int] | None = None  # (tick, count_left, count_right)
 
     def __post_init__(self) -> None:
         p = self.mission.robot
@@ -118,6 +120,7 @@ class RobotBrain:
             w_max=p.w_max,
         )
         self.d_r = p.theoretical_width_m
+        self._max_ticks = max_ticks_per_step(self.mission)
 
     def heard_poses(self) -> frozenset[int] | None:
         """Whose poses this robot needs each tick; None: everybody's.
@@ -189,16 +192,25 @@ class RobotBrain:
 
     def advance(self, sensors: SensorsMsg) -> None:
         """Dead reckoning over one step's encoder ticks (eq. 8-11), without acting: for the
-        sensors a realtime robot skips to act on the newest. Each message holds one step's
-        ticks, so a skipped one would otherwise be lost to the odometry for good."""
+        sensors a realtime robot skips to act on the newest.
+
+        Messages the network lost (sensors travel best-effort: a stalled link drops them) are
+        made up from the encoders' running counts: the ticks since the last message heard,
+        integrated as one step (the arc of constant wheel speeds through the gap). Without,
+        their travel was lost to the odometry for good. A difference beyond what the wheels
+        can turn in that time (a world resumed from an old checkpoint) is not believed, and
+        the step's own ticks are taken."""
         p = self.mission.robot
+        n_l, n_r = sensors.ticks_left, sensors.ticks_right
+        last = self._last_encoders
+        if last is not None and sensors.tick > last[0] + 1:
+            d_l, d_r = sensors.count_left - last[1], sensors.count_right - last[2]
+            most = self._max_ticks * (sensors.tick - last[0])
+            if abs(d_l) <= most and abs(d_r) <= most:
+                n_l, n_r = d_l, d_r
+        self._last_encoders = (sensors.tick, sensors.count_left, sensors.count_right)
         self.pose = odometry_step(
-            self.pose,
-            sensors.ticks_left,
-            sensors.ticks_right,
-            p.wheel_radius_m,
-            p.half_axle_m,
-            p.encoder_lines,
+            self.pose, n_l, n_r, p.wheel_radius_m, p.half_axle_m, p.encoder_lines
         )
         self.t = sensors.t
 

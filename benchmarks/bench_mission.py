@@ -162,7 +162,7 @@ def main() -> int:
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
     beams = sc.mission.robot.lidar.beams
-    sensors = len(encode(SensorsMsg(1, 1, 0.1, 10, 10, np.zeros(beams, np.float32))))
+    sensors = len(encode(SensorsMsg(1, 1, 0.1, 10, 10, np.zeros(beams, np.float32), 10, 10)))
     cmd = len(encode(CmdMsg(1, 1, 1, 1.0, 1.0)))
     pose = len(encode(PoseMsg(1, 1, 0.1, 1.0, 1.0, 0.1, 0.5, 0.1, "follower", 1, 1, 0.01)))
     with tempfile.TemporaryDirectory() as tmp:

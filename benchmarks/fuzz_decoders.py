@@ -78,7 +78,7 @@ def valid_messages() -> dict[type, bytes]:
     msgs = [
         PoseMsg(2, 7, 0.7, 1.0, -2.0, 0.5, 0.3, -0.1, "follower", 1, 1, 0.02),
         CmdMsg(2, 7, 7, 1.5, -0.5),
-        SensorsMsg(2, 7, 0.7, 3, -4, np.linspace(0.1, 8.0, 16, dtype=np.float32)),
+        SensorsMsg(2, 7, 0.7, 3, -4, np.linspace(0.1, 8.0, 16, dtype=np.float32), 21, -28),
         FormationMsg(
             epoch=2,
             leader=1,

@@ -99,7 +99,8 @@ def largest_put_bytes(sc: Scenario) -> int:
     m = sc.mission
     n = len(m.nrids)
     big = 2**62  # msgpack's widest integers: an upper bound on every count
-    sensors = SensorsMsg(big, big, 1e9, big, big, np.zeros(m.robot.lidar.beams, np.float32))
+    ranges = np.zeros(m.robot.lidar.beams, np.float32)
+    sensors = SensorsMsg(big, big, 1e9, big, big, ranges, big, big)
     truth = TruthMsg(big, 1e9, tuple(range(big - n, big)), np.zeros((n, 3)), (True,) * n, big, big)
     return max(len(encode(sensors)), len(encode(truth)))
 

@@ -37,6 +37,7 @@ class StepResult:
     tick: int
     t: float  # [s] simulation time after the step
     encoder_ticks: NDArray[np.int64]  # (N, 2) ticks (left, right) during the step
+    encoder_counts: NDArray[np.int64]  # (N, 2) ticks since the start, this step's included
     scans: NDArray[np.float64]  # (N, beams) lidar ranges [m] from the new poses
     # ("robot_obstacle", nrid, 0) or ("robot_robot", nrid_a, nrid_b), a < b: contacts that
     # began in this step (a contact that persists over ticks is one episode)
@@ -82,6 +83,7 @@ class WorldSim:
         self.body_radius_m = params.body_radius_m
         self.wheel = np.zeros((n, 2))  # [rad/s] last commanded (left, right), clamped
         self.remainder = np.zeros((n, 2))  # fractional encoder ticks carried per wheel
+        self.encoder_count = np.zeros((n, 2), dtype=np.int64)  # the encoders' running counts
         self.alive = np.ones(n, dtype=bool)
         self.tick = 0
         self.t = 0.0
@@ -290,6 +292,7 @@ class WorldSim:
         ticks, self.remainder = wheel_travel_to_ticks(
             wheel * (frac[:, None] * self.dt_s), self.remainder, p.encoder_lines
         )
+        self.encoder_count = self.encoder_count + ticks
         self.tick += 1
         self.t = self.tick * self.dt_s
 
@@ -317,7 +320,7 @@ class WorldSim:
             self.min_clearance_m = min(self.min_clearance_m, float(clearance.min()))
         self.min_separation_m = min(self.min_separation_m, _min_upper(centre))
 
-        return StepResult(self.tick, self.t, ticks, self.scan(), events)
+        return StepResult(self.tick, self.t, ticks, self.encoder_count, self.scan(), events)
 
     @property
     def metrics(self) -> dict[str, Any]:
@@ -344,6 +347,7 @@ class WorldSim:
             "poses": self.poses.tolist(),
             "wheel": self.wheel.tolist(),
             "remainder": self.remainder.tolist(),
+            "encoder_count": self.encoder_count.tolist(),
             "alive": self.alive.tolist(),
             "obstacle_contact": self._obstacle_contact.tolist(),
             "pair_contact": [[int(i), int(j)] for i, j in zip(a, b, strict=True)],
@@ -379,6 +383,8 @@ class WorldSim:
         n = len(sim.nrids)
         sim.wheel = np.array(state["wheel"], dtype=float).reshape(n, 2)
         sim.remainder = np.array(state["remainder"], dtype=float).reshape(n, 2)
+        counts = state.get("encoder_count", np.zeros((n, 2)))  # older checkpoints: from 0
+        sim.encoder_count = np.array(counts, dtype=np.int64).reshape(n, 2)
         sim.alive = np.array(state["alive"], dtype=bool).reshape(n)
         sim.tick = int(state["tick"])
         sim.t = float(state["t"])

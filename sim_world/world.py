@@ -143,6 +143,7 @@ class WorldProcess:
         self.stats: dict = {"round_trip_s": [], "late_cmds": 0, "missed_ticks": 0}
         self.recording: RecordingWorker | None = None
         self.encoder = np.zeros((len(self.index), 2), dtype=np.int64)  # ticks of the last step
+        self.encoder_count = np.zeros((len(self.index), 2), dtype=np.int64)  # ... and the counts
         self.last_cmd_seq: dict[int, int] = {}
         self.resumed: list[dict] = []
         self._seq_at_resume: dict[int, int] | None = None
@@ -280,6 +281,7 @@ class WorldProcess:
             raise ResumeError(f"{run_dir}: unknown checkpoint schema {state.get('schema')!r}")
         self.sim = WorldSim.from_state_dict(state["sim"], sc.mission.robot, sc.polygons, sc.circles)
         self.encoder = np.asarray(state["encoder"], dtype=np.int64).reshape(-1, 2)
+        self.encoder_count = self.sim.encoder_count.copy()
         self.dead = set(state["dead"])
         if state["formation"] is not None:
             f = decode(FormationMsg, base64.b64decode(state["formation"]))
@@ -461,7 +463,7 @@ class WorldProcess:
             for nrid in self.dead:
                 self.sim.set_wheels(nrid, 0.0, 0.0)
             result = self.sim.step()
-            self.encoder = result.encoder_ticks
+            self.encoder, self.encoder_count = result.encoder_ticks, result.encoder_counts
             scans = result.scans
             for kind, a, b in result.new_collisions:
                 what = (
@@ -564,6 +566,8 @@ class WorldProcess:
                     int(self.encoder[i, 0]),
                     int(self.encoder[i, 1]),
                     scans[i].astype(np.float32),
+                    int(self.encoder_count[i, 0]),
+                    int(self.encoder_count[i, 1]),
                 )
             )
 

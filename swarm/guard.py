@@ -169,6 +169,13 @@ def source_key(source_info: object) -> str | None:
     return f"{sid.zid}/{sid.eid}"
 
 
+def max_ticks_per_step(mission: Mission) -> int:
+    """The most encoder ticks one wheel can plausibly count in one step (with a margin)."""
+    p = mission.robot
+    per_step = p.wheel_speed_max * mission.dt_s * p.encoder_lines / (2.0 * math.pi)
+    return math.ceil(TICKS_MARGIN * per_step) + 2
+
+
 @dataclass
 class SensorsGuard:
     """Sensor messages for one robot: its own nRID, the world's clock, plausible content,
@@ -183,8 +190,7 @@ class SensorsGuard:
     def __post_init__(self) -> None:
         p = self.mission.robot
         self._dt = self.mission.dt_s
-        per_step = p.wheel_speed_max * self._dt * p.encoder_lines / (2.0 * math.pi)
-        self._max_ticks = math.ceil(TICKS_MARGIN * per_step) + 2
+        self._max_ticks = max_ticks_per_step(self.mission)
         self._beams = p.lidar.beams
         self._range = p.lidar.range_m + RANGE_SLACK_M
 

@@ -111,6 +111,10 @@ class SensorsMsg:
     ticks_left: int  # N_L in this step
     ticks_right: int  # N_R in this step
     ranges: NDArray[np.float32]  # (beams,) [m], finite, >= 0
+    # The encoders' running counts (every step's N, this one's included): a robot that lost
+    # a message still gets the wheels' travel through it (agents.brain.RobotBrain.advance).
+    count_left: int
+    count_right: int
 
     def __eq__(self, other: object) -> bool:
         return _fields_equal(self, other)
@@ -368,6 +372,8 @@ def _dec_sensors(m: dict) -> SensorsMsg:
         ticks_left=_as_int(g("ticks_left", _MISSING), "SensorsMsg.ticks_left", INT_MIN, INT_MAX),
         ticks_right=_as_int(g("ticks_right", _MISSING), "SensorsMsg.ticks_right", INT_MIN, INT_MAX),
         ranges=_as_ranges(g("ranges", _MISSING), "SensorsMsg.ranges"),
+        count_left=_as_int(g("count_left", _MISSING), "SensorsMsg.count_left", INT_MIN, INT_MAX),
+        count_right=_as_int(g("count_right", _MISSING), "SensorsMsg.count_right", INT_MIN, INT_MAX),
     )
 
 
@@ -580,6 +586,8 @@ def _enc_sensors(m: SensorsMsg) -> dict:
         "ticks_left": int(m.ticks_left),
         "ticks_right": int(m.ticks_right),
         "ranges": np.ascontiguousarray(ranges, dtype="<f4").tobytes(),
+        "count_left": int(m.count_left),
+        "count_right": int(m.count_right),
     }
 
 

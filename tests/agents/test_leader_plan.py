@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 
 from agents.brain import RobotBrain
@@ -25,7 +28,7 @@ def _brain() -> RobotBrain:
 
 def _tick(tick: int, ranges: np.ndarray) -> tuple[SensorsMsg, dict[int, PoseMsg]]:
     peer = PoseMsg(2, tick, 0.1 * tick, -1.3, 0.0, 0.0, 0.0, 0.0, "follower", 1, 1, 0.0)
-    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, ranges.astype(np.float32)), {2: peer}
+    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, ranges.astype(np.float32), 0, 0), {2: peer}
 
 
 def test_first_tick_of_a_leadership_plans_before_commanding():
@@ -93,13 +96,54 @@ def test_who_hears_whose_pose():
     assert brains[3].heard_poses() == {1, 2}
 
 
+def _encoder_stream(steps: list[tuple[int, int]]) -> list[SensorsMsg]:
+    """Sensors of consecutive ticks with these (left, right) ticks, and the running counts."""
+    ranges = np.full(360, 8.0, dtype=np.float32)
+    counts = np.cumsum(np.array(steps, dtype=np.int64), axis=0)
+    return [
+        SensorsMsg(1, k, 0.1 * k, left, right, ranges, int(c[0]), int(c[1]))
+        for k, ((left, right), c) in enumerate(zip(steps, counts, strict=True), start=1)
+    ]
+
+
+def test_sensors_lost_on_the_way_still_count_in_the_odometry():
+    """Sensors travel best-effort: a stalled link drops some. The next one's running counts
+    carry the wheels' travel through the gap (found under the hostile flood: a follower lost
+    nine messages and ended 0.32 m off its slot, believing itself there)."""
+    turning = [(130 + k % 3, 120 - k % 2) for k in range(12)]
+    sensors = _encoder_stream(turning)
+    every, holed = _brain(), _brain()
+    for s in sensors:
+        every.advance(s)
+    for s in sensors[:2] + sensors[11:]:  # nine lost
+        holed.advance(s)
+    gap = math.hypot(every.pose.x - holed.pose.x, every.pose.y - holed.pose.y)
+    travel = math.hypot(every.pose.x, every.pose.y)
+    assert travel > 0.4
+    assert gap < 0.01 * travel  # one chord through the gap instead of nine steps' arcs
+    assert abs(every.pose.theta - holed.pose.theta) < 1e-9  # the heading is exact
+    blind = _brain()  # what the lost ones cost before: their ticks
+    for s in sensors[:2] + sensors[11:]:
+        blind.advance(replace(s, count_left=0, count_right=0))
+    assert math.hypot(every.pose.x - blind.pose.x, every.pose.y - blind.pose.y) > 0.3
+
+
+def test_running_counts_beyond_what_the_wheels_can_turn_are_not_believed():
+    """A world resumed from a checkpoint older than the counts restarts them from zero."""
+    sensors = _encoder_stream([(130, 130)] * 4)
+    brain = _brain()
+    brain.advance(sensors[0])
+    brain.advance(replace(sensors[3], count_left=10**7, count_right=-(10**7)))
+    one = _brain()
+    one.advance(sensors[0])
+    one.advance(sensors[1])  # the same ticks, counted as one step
+    assert brain.pose == one.pose
+
+
 def test_skipped_sensors_still_count_in_the_odometry():
     """A realtime robot acts on the newest sensors only; the steps of those it skipped must
     still move its dead reckoning (each message holds one step's encoder ticks)."""
-    steps = [(130, 128), (131, 127), (130, 130)]
-    ranges = np.full(360, 8.0, dtype=np.float32)
-    sensors = [SensorsMsg(1, k, 0.1 * k, left, right, ranges) for k, (left, right) in
-               enumerate(steps, start=1)]  # fmt: skip
+    sensors = _encoder_stream([(130, 128), (131, 127), (130, 130)])
     every, newest = _brain(), _brain()
     for s in sensors:
         every.advance(s)

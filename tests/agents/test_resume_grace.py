@@ -29,7 +29,7 @@ def _mission() -> Mission:
 
 
 def _sensors(tick: int) -> SensorsMsg:
-    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, np.full(360, 8.0, dtype=np.float32))
+    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, np.full(360, 8.0, dtype=np.float32), 0, 0)
 
 
 def _pose(nrid: int, tick: int, role: str, epoch: int) -> PoseMsg:

@@ -35,7 +35,7 @@ def _tracked(
                    0 if n == 1 else n - 1, 1, 0.0)
         for n, (x, y) in poses.items() if n != 3
     }  # fmt: skip
-    out = brain.step(SensorsMsg(3, 1, 0.1, 0, 0, ranges.astype(np.float32)), peers, {1, 2, 3})
+    out = brain.step(SensorsMsg(3, 1, 0.1, 0, 0, ranges.astype(np.float32), 0, 0), peers, {1, 2, 3})
     return out.pose.leader, brain.error
 
 

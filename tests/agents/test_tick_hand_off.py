@@ -16,7 +16,7 @@ WAIT_S = 10.0  # [s] bound on every wait for another thread
 
 
 def _sensors(tick: int) -> SensorsMsg:
-    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, np.zeros(4, dtype=np.float32))
+    return SensorsMsg(1, tick, 0.1 * tick, 0, 0, np.zeros(4, dtype=np.float32), 0, 0)
 
 
 class _Recorder:

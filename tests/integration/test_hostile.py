@@ -249,7 +249,7 @@ def rogue_main(argv: list[str]) -> int:
         templates = {
             "pose": encode(pose_t),
             "cmd": encode(CmdMsg(nrids[0], 1, 1, 0.0, 0.0)),
-            "sensors": encode(SensorsMsg(nrids[0], 1, dt, 0, 0, ranges)),
+            "sensors": encode(SensorsMsg(nrids[0], 1, dt, 0, 0, ranges, 0, 0)),
             "formation": encode(form_t),
             "clock": encode(ClockMsg(1, dt, dt, "lockstep")),
             "truth": encode(
@@ -379,18 +379,19 @@ def rogue_main(argv: list[str]) -> int:
             far = 10**9 + rng.randrange(10**9)
             if k == 0:  # for another nRID
                 other = rng.choice([m for m in nrids if m != n])
-                msg = SensorsMsg(other, now + 1, (now + 1) * dt, 0, 0, ranges)
+                msg = SensorsMsg(other, now + 1, (now + 1) * dt, 0, 0, ranges, 0, 0)
                 put(keys.sensors(n), encode(msg), "sensors")
             elif k == 1:  # a tick far ahead (consistent t)
-                put(keys.sensors(n), encode(SensorsMsg(n, far, far * dt, 0, 0, ranges)), "sensors")
+                msg = SensorsMsg(n, far, far * dt, 0, 0, ranges, 0, 0)
+                put(keys.sensors(n), encode(msg), "sensors")
             elif k == 2:  # t that is not tick * dt
-                msg = SensorsMsg(n, now + 1, (now + 1) * dt + 7.0, 0, 0, ranges)
+                msg = SensorsMsg(n, now + 1, (now + 1) * dt + 7.0, 0, 0, ranges, 0, 0)
                 put(keys.sensors(n), encode(msg), "sensors")
             elif k == 3:  # encoders beyond the wheel limit, or a scan of the wrong size
                 msg = (
-                    SensorsMsg(n, now + 1, (now + 1) * dt, 10**6, -(10**6), ranges)
+                    SensorsMsg(n, now + 1, (now + 1) * dt, 10**6, -(10**6), ranges, 0, 0)
                     if rng.random() < 0.5
-                    else SensorsMsg(n, now + 1, (now + 1) * dt, 0, 0, ranges[:7])
+                    else SensorsMsg(n, now + 1, (now + 1) * dt, 0, 0, ranges[:7], 0, 0)
                 )
                 put(keys.sensors(n), encode(msg), "sensors")
             elif old:  # a replay of an old tick

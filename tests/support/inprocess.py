@@ -44,6 +44,7 @@ class InProcessRun:
             self.brains[s.nrid] = RobotBrain(m, s.nrid, Pose2D(s.x, s.y, s.theta))
         self.peers: dict[int, PoseMsg] = {}
         self.encoder = np.zeros((len(self.index), 2), dtype=np.int64)
+        self.counts = np.zeros((len(self.index), 2), dtype=np.int64)
         self.scans = self.sim.scan()
         self.events: list[tuple[float, int, str, str]] = []
         self.history: list[np.ndarray] = []
@@ -65,6 +66,8 @@ class InProcessRun:
                 int(self.encoder[i, 0]),
                 int(self.encoder[i, 1]),
                 self.scans[i].astype(np.float32),
+                int(self.counts[i, 0]),
+                int(self.counts[i, 1]),
             )
             out = self.brains[nrid].step(sensors, dict(self.peers), live)
             outs[nrid] = out
@@ -82,7 +85,7 @@ class InProcessRun:
             if supersedes(f, cur):
                 self.formation = f
         res = self.sim.step()
-        self.encoder, self.scans = res.encoder_ticks, res.scans
+        self.encoder, self.counts, self.scans = res.encoder_ticks, res.encoder_counts, res.scans
         self.history.append(self.sim.poses.copy())
 
     def run(self, until_s: float | None = None, recorder: RunRecorder | None = None) -> str:

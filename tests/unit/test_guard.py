@@ -40,6 +40,8 @@ def sensors(tick: int, nrid: int = 2, **kw) -> SensorsMsg:
         "ticks_left": 10,
         "ticks_right": 12,
         "ranges": np.full(BEAMS, 3.0, dtype=np.float32),
+        "count_left": 10 * tick,
+        "count_right": 12 * tick,
     }
     return SensorsMsg(**{**base, **kw})
 

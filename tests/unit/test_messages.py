@@ -105,6 +105,8 @@ sensors = st.builds(
     ticks_left=st.integers(-(2**63), 2**63 - 1),
     ticks_right=st.integers(-(2**63), 2**63 - 1),
     ranges=ranges,
+    count_left=st.integers(-(2**63), 2**63 - 1),
+    count_right=st.integers(-(2**63), 2**63 - 1),
 )
 
 
@@ -335,7 +337,7 @@ M = library_shape("triangle", 3, 1.3)
 EXAMPLES: dict[type, Any] = {
     PoseMsg: PoseMsg(2, 5, 0.5, 1.0, 2.0, 0.3, 0.4, 0.1, "follower", 1, 1, 0.05),
     CmdMsg: CmdMsg(2, 5, 5, 1.0, -1.0),
-    SensorsMsg: SensorsMsg(2, 5, 0.5, 10, -3, np.array([1.0, 2.5, 8.0], np.float32)),
+    SensorsMsg: SensorsMsg(2, 5, 0.5, 10, -3, np.array([1.0, 2.5, 8.0], np.float32), 4000, -77),
     FormationMsg: FormationMsg(
         epoch=1,
         leader=1,
@@ -425,6 +427,7 @@ REJECTS = [
     (SensorsMsg, "ranges", b"\x00" * 4 * (MAX_BEAMS + 1), "SensorsMsg.ranges"),
     (SensorsMsg, "ranges", [1.0, 2.0], "SensorsMsg.ranges"),
     (SensorsMsg, "ticks_left", 0.0, "SensorsMsg.ticks_left"),
+    (SensorsMsg, "count_right", 1.5, "SensorsMsg.count_right"),
     (FormationMsg, "epoch", 0, "FormationMsg.epoch"),
     (FormationMsg, "leader", 0, "FormationMsg.leader"),
     (FormationMsg, "sigma", 4, "FormationMsg.sigma"),

@@ -164,7 +164,9 @@ def test_encoder_remainder_carries_so_only_quantisation_remains():
     sim.set_wheels(1, w, -0.5 * w)  # a slow circle in open space
     total = np.zeros(2, dtype=np.int64)
     for _ in range(1000):
-        total += sim.step().encoder_ticks[0]
+        step = sim.step()
+        total += step.encoder_ticks[0]
+        np.testing.assert_array_equal(step.encoder_counts[0], total)  # the running counts
     rotation = np.array([w, -0.5 * w]) * DT * 1000
     np.testing.assert_array_equal(total, np.floor(rotation * z / (2 * math.pi)))
 
@@ -186,6 +188,7 @@ def test_checkpoint_round_trip_gives_identical_steps():
         a, b = sim.step(), twin.step()
         assert (a.tick, a.t, a.new_collisions) == (b.tick, b.t, b.new_collisions)
         np.testing.assert_array_equal(a.encoder_ticks, b.encoder_ticks)
+        np.testing.assert_array_equal(a.encoder_counts, b.encoder_counts)
         np.testing.assert_array_equal(a.scans, b.scans)
     np.testing.assert_array_equal(sim.poses, twin.poses)
     assert sim.metrics == twin.metrics
