@@ -27,7 +27,7 @@ lint: $(STAMP_DEV)
 	$(BIN)/ruff format --check .
 
 test: lint
-	$(BIN)/python -m pytest -q --timeout=300
+	$(BIN)/python -m pytest -q --timeout=300 --durations=15
 
 format: $(STAMP_DEV)
 	$(BIN)/ruff check --fix .
