@@ -21,17 +21,20 @@ Pipeline of `measure_passage`, and the decisions it makes:
    points; right to left). Each pair of neighbours is a candidate passage: its width is the
    shortest distance between the two clusters, taken between their polylines (hits joined in
    beam order) rather than between one point of each as eq. 30 does, and its waypoint is the
-   midpoint of that shortest segment.
+   midpoint of that shortest segment. A gap whose segment runs within OCCLUDED_GAP_RAD of the
+   line of sight to its midpoint is out of sight (no beam looks into it: one surface seen
+   end-on, or a near obstacle in front of a far one) and is no candidate.
 7. **Bottleneck.** The path line is y = 0, 0 < x < look_ahead_m. The bottleneck is the narrowest
    candidate whose segment crosses the path line and is at least d_r' wide: the path must go
    through it. Otherwise, if a cluster straddles the path line (an obstacle dead ahead), or the
    only gaps the path crosses are narrower than d_r', the chosen passage is the widest candidate
    (the formation detours via its waypoint). Candidates then also include the *side opening*
-   beside a dead-ahead cluster that has no neighbour on that side: the free lateral room
-   between the cluster's outermost point and the band edge (a lower bound: we do not look
-   farther aside), kept only if the straight line from the robot to its waypoint clears every
-   cluster. If no cluster is on the path line and none straddles it (clusters on one side only,
-   or none), the way is open: d_max = inf, waypoint None.
+   beside a dead-ahead cluster that has no neighbour on that side (or one across a gap out
+   of sight): the free lateral room between the cluster's outermost point and the band edge
+   (a lower bound: we do not look farther aside), kept only if the straight line from the
+   robot to its waypoint crosses no cluster and passes no hit farther than d_r' from the
+   robot within d_r'/2. If no cluster is on the path line and none straddles it (clusters on
+   one side only, or none), the way is open: d_max = inf, waypoint None.
 8. **Blocked.** Obstacles on the path and no candidate at least d_r' wide: d_max is the widest
    candidate (0.0 when there is none), and the formation must stop.
 9. **Scattered (eq. 32-33).** At least two clusters, every cluster's extent <= d_r', and each
@@ -59,6 +62,7 @@ from swarm.params import LidarSpec
 NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
 EXTENT_DIRECT_MAX = 48  # up to this many points, all pairs are cheaper than a convex hull
 OPEN_SIDE = -1  # cluster index of the open side of a side opening (Passage.clusters)
+OCCLUDED_GAP_RAD = math.radians(15.0)  # a gap this close to the line of sight is out of sight
 
 
 def _frozen(a: ArrayLike) -> NDArray[np.float64]:
@@ -292,12 +296,16 @@ def measure_passage(
 
     neighbours: list[Passage] = []
     crossing: list[Passage] = []
+    occluded_gap: set[int] = set()  # i: the gap between clusters i and i + 1 lies out of sight
     shapes = np.array(geoms, dtype=object)
     if len(geoms) > 1:  # every neighbour pair's shortest segment in one call
         ends = shapely.get_coordinates(shapely.shortest_line(shapes[:-1], shapes[1:]))
         for i, (a_l, b_l) in enumerate(ends.reshape(-1, 2, 2)):
             p = passage(a_l, b_l, (i, i + 1))
             neighbours.append(p)
+            if _along_sight(a_l, b_l):
+                occluded_gap.add(i)
+                continue
             x = _crossing_x(a_l, b_l)
             if x is not None and 0 < x < look_ahead_m:
                 crossing.append(p)
@@ -307,13 +315,13 @@ def measure_passage(
     passable = [p for p in crossing if p.width_m >= robot_width_m]
     on_path = bool(crossing or straddling)
 
-    candidates = list(neighbours)
+    candidates = [p for i, p in enumerate(neighbours) if i not in occluded_gap]
     bottleneck: Passage | None = None
     if passable:
         bottleneck = min(passable, key=lambda p: p.width_m)
     elif on_path:
         candidates += _side_openings(
-            locals_, geoms, straddling, band, robot_width_m, passage, local
+            locals_, geoms, straddling, band, robot_width_m, passage, local, occluded_gap
         )
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
@@ -374,6 +382,19 @@ def _nearest_gaps(geoms: list[shapely.Geometry]) -> NDArray[np.float64]:
     return d.min(axis=1)
 
 
+def _along_sight(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+    """Whether the gap a-b (path frame, robot at the origin) runs within OCCLUDED_GAP_RAD of the
+    line of sight to its midpoint: no beam looks into it, so it is no passage this scan can
+    show. One surface seen nearly end-on breaks into such gaps, and so does a near obstacle
+    in front of a far one (the room beside the near one is its side opening)."""
+    seg, mid = b - a, (a + b) / 2
+    ls, lm = float(np.hypot(*seg)), float(np.hypot(*mid))
+    if ls < 1e-9 or lm < 1e-9:
+        return False
+    sin_angle = abs(float(seg[0] * mid[1] - seg[1] * mid[0])) / (ls * lm)
+    return sin_angle < math.sin(OCCLUDED_GAP_RAD)
+
+
 def _side_openings(
     locals_: list[NDArray[np.float64]],
     geoms: list[shapely.Geometry],
@@ -382,15 +403,22 @@ def _side_openings(
     robot_width_m: float,
     passage: Callable[[ArrayLike, ArrayLike, tuple[int, int]], Passage],
     all_hits: NDArray[np.float64],
+    occluded_gap: set[int],
 ) -> list[Passage]:
     """Openings beside the outermost dead-ahead clusters, bounded by the band edge; only those
-    in sight: no hit of the whole scan (inside the window or not) near the way there."""
+    in sight: no hit of the whole scan (inside the window or not) near the way there. A
+    neighbour across a gap out of sight (`_along_sight`) does not close that side."""
     out: list[Passage] = []
     if not straddling:
         return out
     n = len(geoms)
+    # Hits this close to the robot are its local avoidance's: any line from it passes near
+    # them (a dead body just ahead, a wall beside it), and only crossing one closes the way.
+    away = all_hits[np.hypot(all_hits[:, 0], all_hits[:, 1]) > robot_width_m]
     for i, side in ((straddling[0], -1.0), (straddling[-1], 1.0)):
-        if (side < 0 and i != 0) or (side > 0 and i != n - 1):
+        if (side < 0 and i != 0 and i - 1 not in occluded_gap) or (
+            side > 0 and i != n - 1 and i not in occluded_gap
+        ):
             continue  # a neighbour on that side: the neighbour passage covers it
         q = locals_[i]
         k = int(np.argmin(q[:, 1])) if side < 0 else int(np.argmax(q[:, 1]))
@@ -399,7 +427,7 @@ def _side_openings(
         if abs(b[1] - a[1]) < robot_width_m:
             continue
         sight = LineString([(0.0, 0.0), tuple((a + b) / 2)])
-        if any(g.intersects(sight) for g in geoms) or sight.distance(_multipoint(all_hits)) < (
+        if any(g.intersects(sight) for g in geoms) or sight.distance(_multipoint(away)) < (
             robot_width_m / 2
         ):
             continue

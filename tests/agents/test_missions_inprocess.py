@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from sim_world.report import RunRecorder
 from sim_world.scenario import load_scenario
@@ -66,6 +67,21 @@ def test_a_large_team_forms_a_column_and_crosses_within_the_duration(tmp_path, n
     assert done, f"mission not completed by t = {run.sim.t:.0f} s"
     assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
     assert 2 in [m["sigma"] for m in rep["modes"]]  # it did turn into a column
+
+
+@pytest.mark.parametrize(("centre_y", "size"), [(0.0, 3.0), (0.5, 3.0), (0.0, 4.0)])
+def test_a_block_dead_ahead_without_a_route_is_passed_beside_it(tmp_path, centre_y, size):
+    """No route around it: the leader finds the opening beside the block from its scan alone.
+    It used to stop "blocked" beside the block, steering into the gaps of the block's own face
+    seen end-on (swarm.perception, `_along_sight`)."""
+    data = yaml.safe_load((SCENARIOS / "block-on-the-way.yaml").read_text())
+    data["obstacles"][0].update(center=[12.0, centre_y], size=[size, size])
+    path = tmp_path / "block.yaml"
+    path.write_text(yaml.safe_dump(data))
+    run, rep, done = _fly(str(path), {}, tmp_path)
+    assert done, f"mission not completed by t = {run.sim.t:.0f} s: {rep['outcome']}"
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert not rep["blocked"]
 
 
 def test_follower_loss_reforms_and_the_body_is_avoided(tmp_path):

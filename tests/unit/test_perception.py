@@ -239,6 +239,39 @@ def test_lone_obstacle_dead_ahead_detours_beside_it():
     assert rep.waypoint[1] > 0.3 + D_R / 2
 
 
+def test_a_face_seen_end_on_is_no_passage():
+    """Beside a block, its face runs nearly along the beams: half a milliradian of heading
+    error in the odometry puts a hit on it a beam's breadth off the others, and the face
+    breaks into clusters. The gap between them lies along the line of sight and is no
+    passage (the leader of a 3 m block on the way to the goal used to steer into one, onto
+    the face, and stop blocked). The way on is the opening below the block."""
+    block = box(10.5, -1.5, 13.5, 1.5)
+    true = Pose2D(6.5575, -1.5779, -0.42078)  # where the world cast the scan from
+    believed = Pose2D(6.5575, -1.5778, -0.42031)  # the leader's odometry
+    ranges = cast(true, [block])
+    rep = measure_passage(believed, ranges, SPEC, heading_rad=0.0902, look_ahead_m=8.0,
+                          robot_width_m=D_R, formation_width_m=D_FMAX)  # fmt: skip
+    assert len(rep.clusters) == 2  # the face did break
+    assert not rep.blocked
+    for p in rep.passages:
+        assert block.distance(Point(*p.waypoint)) > D_R / 2, p
+    assert rep.waypoint[1] < -1.5 - D_R / 2
+
+
+def test_a_body_just_ahead_of_a_corridor_leaves_the_room_beside_it():
+    """A dead robot 0.5 m ahead, a corridor's entrance 6 m behind it at nearly the same
+    bearings: the gaps from the body to the walls run along the line of sight (out of sight),
+    and the open room beside the body is the way (nine robots, the leader killed in the
+    approach: its successor used to stop blocked behind the body)."""
+    body = Point(3.77, 0.0).buffer(0.2)
+    walls = [LineString([(10.0, 3.0), (20.0, 3.0)]), LineString([(10.0, -3.0), (20.0, -3.0)])]
+    rep = measure(Pose2D(3.24, 0.01, -0.18), [body, *walls], heading_rad=0.0,
+                  formation_width_m=7.79, look_ahead_m=8.0)  # fmt: skip
+    assert not rep.blocked and rep.d_max >= D_R
+    assert rep.passage.clusters[1] == OPEN_SIDE
+    assert abs(rep.waypoint[1]) > 0.2 + D_R / 2  # beside the body, not through it
+
+
 def test_dead_end_is_blocked():
     u_turn = [*corridor(3.0, length_m=5.0), LineString([(5.0, -1.5), (5.0, 1.5)])]
     rep = measure(Pose2D(0, 0, 0), u_turn)
