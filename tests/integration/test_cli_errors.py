@@ -180,6 +180,16 @@ CASES: list[tuple[str, list[str], str]] = [
         "swarm world: --speed: expected a positive factor, got 0.0",
     ),
     (
+        "world --await-observer -1",
+        ["world", "--scenario", "open-field", "--await-observer", "-1", *NO_NET],
+        "swarm world: --await-observer: expected seconds >= 0, got -1.0",
+    ),
+    (
+        "world --await-observer nan",
+        ["world", "--scenario", "open-field", "--await-observer", "nan", *NO_NET],
+        "swarm world: --await-observer: expected seconds >= 0, got nan",
+    ),
+    (
         "--connect nonsense",
         ["robot", "--nrid", "1", "--connect", "nonsense"],
         "swarm robot: --connect: invalid endpoint 'nonsense': expected <protocol>/<address>, "
