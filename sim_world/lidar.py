@@ -151,6 +151,20 @@ def _chunks(cnt: NDArray[np.int64]) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in pairwise(edges)]
 
 
+UNION_GRID_M = 1e-9  # [m] the snapping grid of `robust_union`'s fallback
+
+
+def robust_union(geoms: Sequence[shapely.Geometry]) -> shapely.Geometry:
+    """The union of `geoms`; where GEOS's exact overlay fails on valid input (walls meeting at
+    a subnormal coordinate: "TopologyException: side location conflict"), the union of the
+    geometries snapped to a 1 nm grid, instead of a world that cannot start. (Snapping only
+    the result, `grid_size`, fails the same way.)"""
+    try:
+        return shapely.union_all(geoms)
+    except shapely.errors.GEOSException:
+        return shapely.union_all(shapely.set_precision(list(geoms), UNION_GRID_M))
+
+
 class LidarScene:
     """Static obstacles for ray casting and clearance queries, built once.
 
@@ -169,7 +183,7 @@ class LidarScene:
         self.cell_m = float(cell_m)
         self.segments = _segments_of(polygons)  # (S, 4) x0, y0, x1, y1
         self.circles = _circles_of(circles)  # (C, 3) cx, cy, r
-        self._union = shapely.union_all(list(polygons)) if len(polygons) else None
+        self._union = robust_union(list(polygons)) if len(polygons) else None
         self._boundary = None if self._union is None else self._union.boundary
         if self._union is not None:
             shapely.prepare(self._union)

@@ -61,9 +61,9 @@ import yaml
 from shapely import affinity
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
-from shapely.ops import unary_union
 from shapely.validation import explain_validity
 
+from sim_world.lidar import robust_union
 from swarm.formation import SHAPES, FormationError, FormationMatrix, closest_slots, library_shape
 from swarm.kinematics import wrap_angle
 from swarm.params import LidarSpec, Mission, RobotParams, RobotStart
@@ -168,7 +168,7 @@ class Scenario:
             parts += [
                 Point(cx, cy).buffer(r, quad_segs=CIRCLE_QUAD_SEGS) for cx, cy, r in self.circles
             ]
-            cached = unary_union(parts)
+            cached = robust_union(parts)
             object.__setattr__(self, "_union_cache", cached)
         return cached
 

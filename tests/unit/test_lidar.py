@@ -13,7 +13,7 @@ from shapely.affinity import rotate
 from shapely.geometry import LineString, Point, Polygon, box
 
 import sim_world.lidar as lidar_mod
-from sim_world.lidar import LidarScene
+from sim_world.lidar import LidarScene, robust_union
 from swarm.params import LidarSpec
 
 NO_BODIES = (np.zeros((0, 2)), 0.2)
@@ -29,13 +29,16 @@ def reference_ranges(
     """Exact first-hit distance per beam, computed beam by beam without the module's math."""
     ox, oy = origin
     out = np.full(spec.beams, spec.range_m)
-    union = shapely.union_all(polygons) if polygons else None
+    # From free space the first entry into any polygon is the first hit: the nearest boundary
+    # point over the polygons one by one. (Their union's boundary is the same, but GEOS's
+    # overlay raised a TopologyException on walls meeting at a subnormal coordinate.)
+    boundaries = [poly.boundary for poly in polygons]
     for b, a in enumerate(spec.angles()):
         dx, dy = math.cos(heading + a), math.sin(heading + a)
         best = spec.range_m
-        if union is not None:
-            ray = LineString([(ox, oy), (ox + dx * spec.range_m, oy + dy * spec.range_m)])
-            hit = ray.intersection(union.boundary)
+        ray = LineString([(ox, oy), (ox + dx * spec.range_m, oy + dy * spec.range_m)])
+        for edge in boundaries:
+            hit = ray.intersection(edge)
             if not hit.is_empty:
                 best = min(best, Point(ox, oy).distance(hit))
         for cx, cy, r in circles:
@@ -96,6 +99,27 @@ wall = st.builds(
 circle = st.tuples(coord, coord, st.floats(0.1, 2.0))
 
 
+SUBNORMAL_WALLS = [
+    LineString(ends).buffer(th / 2, cap_style="flat")
+    for ends, th in (
+        ([(0.0, 0.0), (0.0, -1.0)], 0.5),
+        ([(0.0, 0.0), (1.0, 0.0)], 0.25),
+        ([(0.0, 2.2250738585e-313), (0.0, -0.0625)], 0.5),
+    )
+]
+
+
+def test_walls_whose_exact_union_fails_still_make_a_scene():
+    """GEOS's overlay raises on these valid walls; the scene snaps them to 1 nm instead."""
+    with pytest.raises(shapely.errors.GEOSException):
+        shapely.union_all(SUBNORMAL_WALLS)
+    scene = LidarScene(SUBNORMAL_WALLS, [])
+    assert scene.inside([[0.0, -0.5], [0.9, 0.0]]).all()
+    assert not scene.inside([[0.0, 0.5]]).any()
+    union = robust_union(SUBNORMAL_WALLS)
+    assert union.area == pytest.approx(0.5 + 0.25 - 0.25 * 0.125, abs=1e-6)  # one overlap
+
+
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(
     rects=st.lists(rect, max_size=4),
@@ -104,6 +128,14 @@ circle = st.tuples(coord, coord, st.floats(0.1, 2.0))
     origin=st.tuples(coord, coord),
     heading=angle,
     range_m=st.floats(1.0, 12.0),
+)
+@example(  # found by hypothesis: walls meeting at a subnormal y broke GEOS's union
+    rects=[],
+    walls=SUBNORMAL_WALLS,
+    circles=[],
+    origin=(0.0, 0.5),
+    heading=-math.pi / 2,
+    range_m=1.0,
 )
 def test_ranges_match_exact_geometry_on_random_scenes(
     rects, walls, circles, origin, heading, range_m
