@@ -41,7 +41,9 @@ import pytest
 pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSION_TIMEOUT_S = 60.0  # [s] wall: the whole `swarm up` under the flood, at most
+# [s] wall: the whole `swarm up` under the flood, at most. A bound, not a speed check: on
+# this VM's slow days the flooded lockstep paper-fig16 alone took 55-64 s.
+MISSION_TIMEOUT_S = 150.0
 ROGUE_MAX_S = 45.0  # [s] wall: the rogue gives up on its own after this
 ROGUE_RATE = 1500  # [msg/s] at most
 # The flooded mission runs in lockstep and on a realtime clock at 10x, where a late command
