@@ -9,7 +9,7 @@ are made again (docs/decisions.md, "A robot back from a freeze").
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 RESUME_GAP_S = 0.5  # [s] wall clock without a tick: we may have been frozen or cut off
 RESUME_GRACE_S = 1.0  # [s] wall clock after such a gap in which staleness proves nothing
@@ -24,7 +24,7 @@ class ResumeGrace:
     grace_s: float = RESUME_GRACE_S
     recalled: frozenset[int] = frozenset()  # tokens taken as up although not seen now
     _until: float = float("-inf")
-    _alive_before: frozenset[int] = frozenset()
+    _alive_before: set[int] = field(default_factory=set)  # the tick's own set, not mutated
     _last_tick: int | None = None
 
     def begin(self, first_tick: int) -> None:
@@ -32,7 +32,7 @@ class ResumeGrace:
         world's clock moved on meanwhile, this robot was away (the world waits for a live
         robot in lockstep), and the tokens up at its last tick are recalled."""
         if self._last_tick is not None and first_tick > self._last_tick + 1:
-            self.recalled = self._alive_before - {self.nrid}
+            self.recalled = frozenset(self._alive_before - {self.nrid})
 
     def start(self, now: float) -> None:
         """The grace runs from `now` [s, wall clock] (once the formation state is asked)."""
@@ -48,5 +48,5 @@ class ResumeGrace:
             alive = alive | self.recalled
         elif self.recalled:
             self.recalled = frozenset()
-        self._alive_before, self._last_tick = frozenset(alive), tick
+        self._alive_before, self._last_tick = alive, tick
         return alive, ages

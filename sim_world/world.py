@@ -143,7 +143,6 @@ class WorldProcess:
         self.stats: dict = {"round_trip_s": [], "late_cmds": 0, "missed_ticks": 0}
         self.recording: RecordingWorker | None = None
         self.encoder = np.zeros((len(self.index), 2), dtype=np.int64)  # ticks of the last step
-        self.encoder_count = np.zeros((len(self.index), 2), dtype=np.int64)  # ... and the counts
         self.last_cmd_seq: dict[int, int] = {}
         self.resumed: list[dict] = []
         self._seq_at_resume: dict[int, int] | None = None
@@ -281,7 +280,6 @@ class WorldProcess:
             raise ResumeError(f"{run_dir}: unknown checkpoint schema {state.get('schema')!r}")
         self.sim = WorldSim.from_state_dict(state["sim"], sc.mission.robot, sc.polygons, sc.circles)
         self.encoder = np.asarray(state["encoder"], dtype=np.int64).reshape(-1, 2)
-        self.encoder_count = self.sim.encoder_count.copy()
         self.dead = set(state["dead"])
         if state["formation"] is not None:
             f = decode(FormationMsg, base64.b64decode(state["formation"]))
@@ -463,7 +461,7 @@ class WorldProcess:
             for nrid in self.dead:
                 self.sim.set_wheels(nrid, 0.0, 0.0)
             result = self.sim.step()
-            self.encoder, self.encoder_count = result.encoder_ticks, result.encoder_counts
+            self.encoder = result.encoder_ticks
             scans = result.scans
             for kind, a, b in result.new_collisions:
                 what = (
@@ -555,7 +553,7 @@ class WorldProcess:
         return time.monotonic()
 
     def _publish_sensors(self, nrids: set[int], scans: np.ndarray) -> None:
-        tick, t = self.sim.tick, self.sim.t
+        tick, t, counts = self.sim.tick, self.sim.t, self.sim.encoder_count
         for nrid in sorted(nrids):
             i = self.index[nrid]
             self._publish.sensors(
@@ -566,8 +564,8 @@ class WorldProcess:
                     int(self.encoder[i, 0]),
                     int(self.encoder[i, 1]),
                     scans[i].astype(np.float32),
-                    int(self.encoder_count[i, 0]),
-                    int(self.encoder_count[i, 1]),
+                    int(counts[i, 0]),
+                    int(counts[i, 1]),
                 )
             )
 

@@ -387,12 +387,12 @@ def _along_sight(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
     line of sight to its midpoint: no beam looks into it, so it is no passage this scan can
     show. One surface seen nearly end-on breaks into such gaps, and so does a near obstacle
     in front of a far one (the room beside the near one is its side opening)."""
-    seg, mid = b - a, (a + b) / 2
-    ls, lm = float(np.hypot(*seg)), float(np.hypot(*mid))
+    sx, sy = float(b[0] - a[0]), float(b[1] - a[1])
+    mx, my = float(a[0] + b[0]) / 2, float(a[1] + b[1]) / 2
+    ls, lm = math.hypot(sx, sy), math.hypot(mx, my)
     if ls < 1e-9 or lm < 1e-9:
         return False
-    sin_angle = abs(float(seg[0] * mid[1] - seg[1] * mid[0])) / (ls * lm)
-    return sin_angle < math.sin(OCCLUDED_GAP_RAD)
+    return abs(sx * my - sy * mx) / (ls * lm) < math.sin(OCCLUDED_GAP_RAD)
 
 
 def _side_openings(
