@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from agents.brain import RobotBrain, TickOutput
-from agents.resume import RESUME_GAP_S, ResumeGrace
+from agents.resume import MESH_FORM_S, RESUME_GAP_S, ResumeGrace
 from swarm.guard import FormationGuard, PoseGuard, RejectCounter, SensorsGuard, source_key
 from swarm.keys import Keys, nrid_from_key
 from swarm.kinematics import Pose2D
@@ -60,7 +60,6 @@ log = logging.getLogger("swarm.robot")
 
 MISSION_RETRY_S = 0.1  # [s] between queries while the world is not up yet
 FORMATION_QUERY_S = 0.5  # [s] at most, for the formation state after such a gap
-PEER_WAIT_S = 5.0  # [s] at most, for the other robots' tokens before acting
 IDLE_DRAIN_S = 0.05  # [s] while no sensors come, the mailboxes are still emptied this often
 SENSORS_QUEUE = 64  # sensor messages waiting for the tick's thread; beyond, they are dropped
 MAILBOX = 1024  # samples a mailbox holds between two drains; beyond, the oldest are dropped
@@ -500,7 +499,7 @@ class RobotProcess:
         """Wait (bounded) until the other robots' tokens are visible: the peer mesh forms by
         gossip after the world connection, and acting before it has formed would make a
         follower take the leader it cannot hear yet for lost."""
-        deadline = time.monotonic() + PEER_WAIT_S
+        deadline = time.monotonic() + MESH_FORM_S
         want = set(mission.nrids)
         while not self.stop.is_set() and time.monotonic() < deadline:
             self._drain()
@@ -641,8 +640,11 @@ class RobotProcess:
                         brain.offer_formation(f)
                     # Our peers' poses are old because *we* were away: until fresh ones
                     # arrive, robots whose token is up count as live, or we would take the
-                    # lead from a leader we simply have not heard since.
-                    self.grace.start(time.monotonic())
+                    # lead from a leader we simply have not heard since. The state in force
+                    # names robots whose links to us may come back after the world's.
+                    cur = brain.formation
+                    members = () if cur is None else (cur.leader, *cur.matrix.nrids)
+                    self.grace.start(time.monotonic(), members)
                 alive, ages = self.grace.view(time.monotonic(), sensors.tick, alive, ages)
                 out = brain.act(sensors, peers, alive, ages)
                 last_step_wall = time.monotonic()

@@ -1,14 +1,16 @@
 """A robot back from a freeze does not take the lead from the robot that replaced it
 (agents.resume). Found in CI: the frozen leader, thawed, obeyed its successor's state, then
 saw that successor's token go as its own timed-out links were made again, and took the lead
-back with a higher epoch."""
+back with a higher epoch. Found in CI again: a leader cut off from the LAN ran one late tick
+alone, so it knew no peer when it came back, and the world's link came back before its
+successor's; it obeyed that successor's state and took the lead from it with epoch 3."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from agents.brain import RobotBrain
-from agents.resume import ResumeGrace
+from agents.resume import RESUME_GRACE_S, ResumeGrace
 from swarm.formation import library_shape
 from swarm.kinematics import Pose2D
 from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
@@ -47,14 +49,20 @@ def _successor_state(t: float) -> FormationMsg:
     )  # fmt: skip
 
 
-def _frozen_leader() -> tuple[RobotBrain, ResumeGrace, dict[int, PoseMsg]]:
-    """Robot 1 led up to its freeze, and has now heard (by query) robot 2's new state."""
+def _frozen_leader(
+    *, last_tick_alone: bool = False
+) -> tuple[RobotBrain, ResumeGrace, dict[int, PoseMsg]]:
+    """Robot 1 led up to its freeze, and has now heard (by query) robot 2's new state. With
+    `last_tick_alone`, its last tick before the silence saw no peer's token (a late sensors
+    message handled after its links had gone)."""
     brain, grace = RobotBrain(_mission(), 1, Pose2D(0.0, 0.0, 0.0)), ResumeGrace(1)
     everyone = {1, 2, 3}
     peers: dict[int, PoseMsg] = {}
     for tick in range(1, FROZEN_AT + 1):
         peers = {n: _pose(n, tick - 1, "follower", 1) for n in (2, 3)}
-        alive, ages = grace.view(float(tick), tick, everyone, dict.fromkeys(peers, 0.0))
+        alone = last_tick_alone and tick == FROZEN_AT
+        tokens = {1} if alone else everyone
+        alive, ages = grace.view(float(tick), tick, tokens, dict.fromkeys(peers, 0.0))
         brain.step(_sensors(tick), peers, alive, ages)
     assert brain.formation is not None and brain.formation.leader == 1
     assert brain.offer_formation(_successor_state(0.1 * BACK_AT))
@@ -95,13 +103,70 @@ def test_a_pause_of_the_world_recalls_no_token():
     assert ages == {1: 0.0, 2: 0.0}  # old poses still count as heard in the grace
 
 
-def test_the_recalled_tokens_count_only_in_the_grace():
-    grace = ResumeGrace(1, grace_s=1.0)
+def _members(state: FormationMsg) -> tuple[int, ...]:
+    return (state.leader, *state.matrix.nrids)
+
+
+def test_the_state_in_force_names_the_peers_to_wait_for():
+    """The CI case: nothing recalled from the last tick, robot 2's link late. The state robot
+    2 published names it and robot 3: they count as up until their links are back."""
+    brain, grace, old_peers = _frozen_leader(last_tick_alone=True)
+    now = float(FROZEN_AT) + 5.0
+    grace.begin(BACK_AT)
+    assert grace.recalled == frozenset()
+    grace.start(now, _members(_successor_state(0.1 * BACK_AT)))
+    for k, dt in enumerate((0.0, 1.5, 3.0)):  # beyond the grace, the links still not back
+        tick = BACK_AT + k
+        alive, ages = grace.view(now + dt, tick, {1}, dict.fromkeys(old_peers, 5.0 + dt))
+        assert alive == {1, 2, 3} and ages == {2: 0.0, 3: 0.0}
+        out = brain.step(_sensors(tick), old_peers, alive, ages)
+        assert out.pose.role == "follower" and out.pose.epoch == 2
+        assert out.formation is None
+
+
+def test_without_the_state_in_force_the_cut_off_leader_takes_the_lead_back():
+    """The premise of the test above: recalling only the tokens of the last tick holds no one."""
+    brain, grace, old_peers = _frozen_leader(last_tick_alone=True)
+    now = float(FROZEN_AT) + 5.0
+    grace.begin(BACK_AT)
+    grace.start(now)
+    alive, ages = grace.view(now, BACK_AT, {1}, dict.fromkeys(old_peers, 5.0))
+    out = brain.step(_sensors(BACK_AT), old_peers, alive, ages)
+    assert out.pose.role == "leader" and out.formation is not None
+    assert out.formation.epoch == 3
+
+
+def test_a_successor_lost_after_its_link_is_back_is_replaced():
+    """The recall ends one grace after the peer's token is back: a loss after that counts."""
+    brain, grace, old_peers = _frozen_leader(last_tick_alone=True)
+    now = float(FROZEN_AT) + 5.0
+    grace.begin(BACK_AT)
+    grace.start(now, _members(_successor_state(0.1 * BACK_AT)))
+    back = now + 0.5  # robot 2's and 3's tokens come back; robot 2's goes again at `gone`
+    alive, _ = grace.view(back, BACK_AT, {1, 2, 3}, dict.fromkeys(old_peers, 5.5))
+    assert alive == {1, 2, 3}
+    gone = back + RESUME_GRACE_S + 0.1
+    alive, ages = grace.view(gone, BACK_AT + 1, {1, 3}, {2: 5.5 + gone - back, 3: 0.01})
+    assert alive == {1, 3} and grace.recalled == frozenset()
+    out = brain.step(_sensors(BACK_AT + 1), old_peers, alive, ages)
+    assert out.pose.role == "leader" and out.formation is not None
+    assert out.formation.epoch == 3
+
+
+def test_a_recalled_peer_counts_until_its_token_is_back_and_one_grace_more():
+    grace = ResumeGrace(1, grace_s=1.0, mesh_s=5.0)
     grace.view(0.0, 10, {1, 2, 3}, {})
     grace.begin(50)
     assert grace.recalled == {2, 3}
     grace.start(5.0)
     assert grace.view(5.5, 50, {1}, {2: 5.5})[0] == {1, 2, 3}
+    # Robot 3's token is back at 6.1: its pose counts as heard up to 7.1. Robot 2's is not.
     alive, ages = grace.view(6.1, 51, {1, 3}, {2: 6.1, 3: 0.01})
-    assert alive == {1, 3} and ages == {2: 6.1, 3: 0.01}
+    assert alive == {1, 2, 3} and ages == {2: 0.0, 3: 0.0}
+    alive, ages = grace.view(7.2, 52, {1, 3}, {2: 7.2, 3: 0.01})
+    assert alive == {1, 2, 3} and ages == {2: 0.0, 3: 0.01}
+    assert grace.recalled == {2}
+    # The mesh had its time (5 s from the start): robot 2 is gone.
+    alive, ages = grace.view(10.0, 53, {1, 3}, {2: 10.0, 3: 0.01})
+    assert alive == {1, 3} and ages == {2: 10.0, 3: 0.01}
     assert grace.recalled == frozenset()
