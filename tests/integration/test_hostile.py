@@ -59,6 +59,12 @@ CLOCKS = {
 FLOOD_MIN = 3000
 LAUNCHER_WAIT_S = 15.0  # [s] for launcher.json
 LINK_WAIT_S = 10.0  # [s] at most, for the rogue to hear every robot before it floods
+# Columns of the rogue's deep-chain matrix: far more robots than a mission has, yet its put
+# stays below LOW_LATENCY_MAX_PUT_B. Zenoh's low-latency transport has no fragmentation
+# (eclipse-zenoh/zenoh#1087): a larger put is lost and closes the sender's link, here the
+# rogue's link to every robot at once. Gossip made them again, but in about 1 run in 8 not
+# one of them, and that robot heard (almost) nothing of the flood (docs/decisions.md).
+DEEP_CHAIN = 1000
 FOREIGN = 42  # an nRID outside the mission; the rogue holds its liveliness token
 NO_TOKEN = 9  # an nRID outside the mission without a token
 
@@ -129,7 +135,7 @@ def rogue_main(argv: list[str]) -> int:
         decode,
         encode,
     )
-    from swarm.transport import local_options, open_session
+    from swarm.transport import LOW_LATENCY_MAX_PUT_B, local_options, open_session
 
     endpoint, run_dir, swarm_id = argv[0], Path(argv[1]), argv[2]
     port = int(endpoint.rsplit(":", 1)[1])
@@ -229,6 +235,8 @@ def rogue_main(argv: list[str]) -> int:
         pubs: dict[str, zenoh.Publisher] = {}
 
         def put(key: str, payload: bytes, what: str, source_info=None) -> None:
+            if len(payload) > LOW_LATENCY_MAX_PUT_B:  # it would close our links (DEEP_CHAIN)
+                raise ValueError(f"{what}: a {len(payload)} B put")
             pub = pubs.get(key)
             if pub is None:
                 pub = pubs[key] = session.declare_publisher(key, congestion_control=drop)
@@ -278,12 +286,20 @@ def rogue_main(argv: list[str]) -> int:
         # with a trickle for the whole run, in about 1 run in 20 (docs/decisions.md).
         for _, key in every_key:
             pubs[key] = session.declare_publisher(key, congestion_control=drop)
-        links_by = time.monotonic() + LINK_WAIT_S
+        waited_from = time.monotonic()
+        links_by = waited_from + LINK_WAIT_S
         while time.monotonic() < links_by:
             with cap.lock:
                 if all(cap.pose_count.get(n, 0) > 0 for n in nrids):
                     break
             time.sleep(0.01)  # polling what the subscriber heard, with a deadline
+
+        def heard() -> str:
+            with cap.lock:
+                return json.dumps({n: cap.pose_count.get(n, 0) for n in nrids})
+
+        waited = time.monotonic() - waited_from
+        print(f"rogue: flood after {waited:.2f} s; poses heard {heard()}", file=sys.stderr)
 
         classes = {
             "pose": PoseMsg,
@@ -341,7 +357,7 @@ def rogue_main(argv: list[str]) -> int:
             elif k == 3:
                 cols[1][2] = -5.0
             elif k == 4:
-                cols = [[j + 1, j, 1.0, 3.14] for j in range(3000)]  # no root... or deep chain
+                cols = [[j + 1, j, 1.0, 3.14] for j in range(DEEP_CHAIN)]  # no root, or deep
                 cols[0] = [1, 0, 0.0, 0.0]
                 cols[5][1] = 77777  # leader out of range
             else:
@@ -483,6 +499,7 @@ def rogue_main(argv: list[str]) -> int:
                 elif pause < -1.0:
                     next_at = time.monotonic()
         finally:
+            print(f"rogue: flood over; poses heard {heard()}", file=sys.stderr)
             token.undeclare()
             for s in subs:
                 s.undeclare()
@@ -610,6 +627,9 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path, clock: 
             rogue.wait(timeout=10)
         _end(up)
     assert rogue.returncode == 0, rogue_err.decode()[-2000:]
+    for line in rogue_err.decode().splitlines():
+        if line.startswith("rogue: flood"):
+            print(line)  # its links, for -s / CI logs
     lines = [ln for ln in rogue_out.decode().splitlines() if ln.startswith("{")]
     assert lines, (rogue_out.decode()[-2000:], rogue_err.decode()[-2000:])
     sent = json.loads(lines[-1])
@@ -663,7 +683,7 @@ def test_mission_succeeds_under_a_flood_of_hostile_input(tmp_path: Path, clock: 
     for n, counts in robots.items():
         expected = [r for r in everyone if r != "pose_unknown_nrid" or n in hears_all]
         missing = [r for r in expected if counts.get(r, 0) == 0]
-        assert not missing, (n, missing, counts)
+        assert not missing, (n, missing, counts, rogue_err.decode()[-1000:])
     seen = set().union(*robots.values())
     print(json.dumps({"sent": sent, "world": world, "robots": robots}))  # for -s / CI logs
     # (mission_malformed is a race with the robots' start: test_garbage_mission_replies_...)
