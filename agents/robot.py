@@ -434,8 +434,9 @@ class RobotProcess:
     def _on_formation(self, sample: zenoh.Sample) -> None:
         self._offer_formation_payload(sample.payload.to_bytes())
 
-    def _offer_formation_payload(self, payload: bytes) -> None:
-        """Decode and check a formation state; queue it for the brain if it passes."""
+    def _offer_formation_payload(self, payload: bytes, *, answer: bool = False) -> None:
+        """Decode and check a formation state; queue it for the brain if it passes. An
+        `answer` to our query after a silence may name a leader whose token is not back yet."""
         with self.inbox.lock:
             if payload in self.inbox.own_formations or payload in self.inbox.seen_formations:
                 return  # our own put heard back, or a copy of a state accepted already
@@ -444,15 +445,18 @@ class RobotProcess:
         except DecodeError as err:
             self.inbox.reject("formation_malformed", err)
             return
+        if answer and msg.leader == self.nrid:
+            return  # the state we led by, held for us by a queryable: news to no one
         with self.inbox.lock:
             ib = self.inbox
             peer_epoch = max(
                 (p.epoch for n, p in ib.peers.items() if n != self.nrid and n in ib.alive),
                 default=0,
             )
+            alive = ib.alive | self.grace.recalled
             why = self.formation_guard.check(
                 msg,
-                alive=ib.alive | self.grace.recalled,
+                alive=(alive | {msg.leader}) if answer else alive,
                 obeyed_epoch=ib.obeyed_epoch,
                 peer_epoch=peer_epoch,
                 now_t=ib.now_t,
@@ -512,17 +516,10 @@ class RobotProcess:
         if missing:
             log.warning("robot %d: no liveliness token yet from %s; going on", self.nrid, missing)
 
-    def _query_formation(self, session: zenoh.Session) -> list[FormationMsg]:
-        """Every formation state the swarm's queryables hold now (bounded wait)."""
-        out = []
-        for reply in session.get(self.keys.formation, timeout=FORMATION_QUERY_S):
-            if reply.ok is None:
-                continue
-            try:
-                out.append(decode(FormationMsg, reply.ok.payload.to_bytes()))
-            except DecodeError as err:
-                self.inbox.reject("formation", err)
-        return out
+    def _query_formation(self, session: zenoh.Session) -> list[bytes]:
+        """Every formation state the swarm's queryables hold now (bounded wait), undecoded."""
+        replies = session.get(self.keys.formation, timeout=FORMATION_QUERY_S)
+        return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
 
     # -- main ----------------------------------------------------------------------------
     def run(self) -> int:
@@ -635,8 +632,17 @@ class RobotProcess:
                     brain.offer_formation(f)
                 if may_ask and must_ask_first():
                     self.grace.begin(batch[0].tick)
-                    # The world answers too, being connected to everyone.
-                    for f in self._query_formation(session):
+                    with self.inbox.lock:  # the clock is the world's: states are this recent
+                        now_t = self.inbox.now_t
+                        self.inbox.now_t = sensors.t if now_t is None else max(now_t, sensors.t)
+                    # The world answers too, being connected to everyone. The answers pass
+                    # the formation guard as heartbeats do, but for their leader's token,
+                    # which may come back after the world's link.
+                    for payload in self._query_formation(session):
+                        self._offer_formation_payload(payload, answer=True)
+                    with self.inbox.lock:
+                        answers, self.inbox.formations = self.inbox.formations, []
+                    for f in answers:
                         brain.offer_formation(f)
                     # Our peers' poses are old because *we* were away: until fresh ones
                     # arrive, robots whose token is up count as live, or we would take the
