@@ -594,7 +594,14 @@ class RobotBrain:
         zone = cur.waypoint if cur.sigma != KEEP else None
         if cur.sigma != KEEP and zone is None:
             zone = (self.pose.x, self.pose.y)
-        return ModeState(decision, zone, decision)
+        zone_dir = None
+        if zone is not None:
+            # The old leader's path direction is not on the wire; ours, to the same route
+            # target from just behind it, is the nearest estimate of the way through the zone.
+            waypoints = self.mission.waypoints()
+            tx, ty = waypoints[min(cur.route_index, len(waypoints) - 1)]
+            zone_dir = math.atan2(ty - self.pose.y, tx - self.pose.x)
+        return ModeState(decision, zone, decision, zone_dir)
 
     def _refit(
         self, nominal: FormationMatrix, live: set[int], positions: dict[int, np.ndarray]

@@ -280,8 +280,8 @@ class ModeState:
     applied: the decision the formation flies now (σ = -1 while blocked, with the geometry of
     `held`); held: the last non-blocked decision applied; zone_end: far end of the current
     narrow zone (world [m]), None in keep; zone_dir: the path direction [rad] when zone_end
-    last moved, the way the formation crosses the zone (None: not known, as for a leader that
-    took over inside a zone).
+    last moved, the way the formation crosses the zone (None: not known; a leader that took
+    over inside a zone takes its own path direction then).
     """
 
     applied: Decision
