@@ -41,6 +41,11 @@ Pipeline of `measure_passage`, and the decisions it makes:
    cluster's gap to its nearest other cluster < D_Fmax (eq. 32's D_i, measured as nearest
    neighbour so that posts at different ranges are not paired across the field), the way not
    open and not blocked.
+10. **Undecided.** A small cluster whose obstacle reaches past range_m - d_r' may be a post or
+   the near end of a wall coming into view (both look alike there): it is left out of step 9.
+   If the clusters left could be a field (all small, or none) and such unknown ones
+   constrain the path, the scan decides nothing (`undecided`; far_end is then the farthest
+   unknown point): the strategy holds its mode until they are d_r' closer.
 """
 
 from __future__ import annotations
@@ -122,7 +127,9 @@ class PassageReport:
     scattered: bool  # eq. 32-33
     blocked: bool  # obstacles ahead and no passage at least d_r' wide
     far_end: NDArray[np.float64] | None = None  # farthest constraining obstacle point of a
-    # scattered field (world), where its zone ends; None otherwise
+    # scattered field (world), where its zone ends; of the unknown ones when undecided; None
+    # otherwise
+    undecided: bool = False  # whether a field hinges on small hits at the range's fringe
 
     @property
     def open(self) -> bool:
@@ -261,10 +268,14 @@ def measure_passage(
     # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
     # is its whole size (a long wall whose end pokes into the window is not a small post).
     raw: list[tuple[Cluster, NDArray[np.float64], NDArray[np.int64]]] = []
+    r = np.asarray(ranges, dtype=float)
+    fringe_m = spec.range_m - robot_width_m
+    at_fringe: list[bool] = []  # per raw cluster: its obstacle reaches past fringe_m
     for g in _groups(pts, idx, robot_width_m, spec.beams, full_circle):
         mask = inside[g]
         if not mask.any():
             continue
+        reaches = float(r[idx[g]].max()) > fringe_m
         whole = None if mask.all() else _frozen(pts[g])
         edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
         bounds = [0, *edges.tolist(), len(mask)]
@@ -274,6 +285,7 @@ def measure_passage(
                 part = pts[rows]
                 cluster = Cluster(_frozen(part), _frozen(part.mean(axis=0)), whole)
                 raw.append((cluster, local[rows], idx[g]))
+                at_fringe.append(reaches)
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
     bearing = [float(np.arctan2(q[:, 1], q[:, 0]).mean()) for _, q, _ in raw]
@@ -281,6 +293,7 @@ def measure_passage(
     clusters = tuple(raw[i][0] for i in order)
     locals_ = [raw[i][1] for i in order]
     cluster_beams = [raw[i][2] for i in order]
+    fringe = [at_fringe[i] for i in order]
     geoms = [_geometry(q) for q in locals_]
     c, s = math.cos(heading_rad), math.sin(heading_rad)
 
@@ -346,17 +359,28 @@ def measure_passage(
     hidden_near = np.zeros(spec.beams, dtype=bool)
     hidden_near[np.mod(hidden[:, None] + np.array([-1, 0, 1]), spec.beams)] = True
     occluded = [bool(hidden_near[b].any()) for b in cluster_beams]
+    # A small obstacle reaching into the range's last d_r' may be a post, or the near end of
+    # a wall coming into view: its size is not known yet. Eq. 32-33 judge the others; if
+    # those could be a field (or there are none) and the unknown ones could tip it, the scan
+    # decides nothing (the strategy holds its mode), d_r' closer it will.
+    small = {i for i in constraining if clusters[i].extent_m <= robot_width_m and not occluded[i]}
+    unknown = [i for i in constraining if fringe[i] and i in small]
+    known = [i for i in constraining if i not in unknown]
+    field_like = all(i in small for i in known)
     scattered = (
         on_path
         and not blocked
-        and len(constraining) >= 2
-        and all(clusters[i].extent_m <= robot_width_m and not occluded[i] for i in constraining)
-        and bool(np.all(_nearest_gaps([geoms[i] for i in constraining]) < formation_width_m))
+        and len(known) >= 2
+        and field_like
+        and bool(np.all(_nearest_gaps([geoms[i] for i in known]) < formation_width_m))
     )
+    undecided = on_path and not blocked and not scattered and bool(unknown) and field_like
+    constraining = known
     far_end = None
-    if scattered:
-        # The field ends at its farthest constraining obstacle: the zone the formation is in.
-        far = np.concatenate([locals_[i] for i in constraining])
+    if scattered or undecided:
+        # The field ends at its farthest constraining obstacle: the zone the formation is in
+        # (undecided: the farthest of the unknown ones, as far as the way may be narrow).
+        far = np.concatenate([locals_[i] for i in (constraining if scattered else unknown)])
         far_end = world(far[int(np.argmax(far[:, 0]))])
     return PassageReport(
         d_max=d_max,
@@ -367,6 +391,7 @@ def measure_passage(
         scattered=scattered,
         blocked=blocked,
         far_end=far_end,
+        undecided=undecided,
     )
 
 

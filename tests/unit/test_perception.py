@@ -190,6 +190,45 @@ def test_field_of_small_posts_is_scattered():
     assert abs(rep.waypoint[1]) < 0.1
 
 
+def test_wall_ends_coming_into_range_are_no_post_field():
+    """A corridor 3.6 m wide whose walls start 7.3 m ahead: only their ends are in range, each
+    a few hits of under d_r' at the range's fringe, like two posts. Their size is not known:
+    the scan decides nothing (the zone may go on to them), and d_r' closer they are walls."""
+    walls = [box(7.2, 1.8, 20.0, 2.0), box(7.2, -2.0, 20.0, -1.8)]
+    rep = measure(Pose2D(0, 0, 0), walls, look_ahead_m=8.0)
+    assert len(rep.clusters) == 2
+    assert all(c.extent_m <= D_R for c in rep.clusters)  # they look like posts
+    assert not rep.scattered and rep.undecided and not rep.blocked
+    assert rep.far_end is not None and rep.far_end[0] > 7.0
+    closer = measure(Pose2D(1.5, 0, 0), walls, look_ahead_m=8.0)
+    assert not closer.scattered and not closer.undecided
+    assert closer.d_max == pytest.approx(3.6, abs=0.05)
+
+
+def test_posts_coming_into_range_are_judged_once_closer():
+    posts = [Point(7.6, y).buffer(0.15) for y in (-3.0, -1.0, 1.0, 3.0)]
+    far = measure(Pose2D(0, 0, 0), posts, look_ahead_m=8.0)
+    assert not far.scattered and far.undecided
+    near = measure(Pose2D(1.2, 0, 0), posts, look_ahead_m=8.0)
+    assert near.scattered and not near.undecided
+
+
+def test_a_field_deeper_than_the_range_is_judged_on_its_near_posts():
+    """Posts at the fringe are unknown, not a veto: the near ones make the field."""
+    posts = [Point(x, y).buffer(0.15) for x in (2.0, 4.0, 6.0, 7.7) for y in (-3.0, -1.0, 1.0, 3.0)]
+    rep = measure(Pose2D(0, 0, 0), posts, look_ahead_m=8.0)
+    assert rep.scattered and not rep.undecided
+    assert rep.far_end is not None and rep.far_end[0] < 7.0  # the field known so far
+
+
+def test_a_wall_beside_fringe_hits_decides_the_scan():
+    """A long wall near the path is large whatever lies at the fringe: no field to wait for."""
+    rep = measure(
+        Pose2D(0, 0, 0), [box(1.0, 1.2, 9.0, 1.4), Point(7.6, -0.6).buffer(0.15)], look_ahead_m=8.0
+    )
+    assert not rep.scattered and not rep.undecided
+
+
 def test_few_wide_obstacles_are_not_scattered():
     rep = measure(Pose2D(0, 0, 0), [box(3, 0.8, 5, 3), box(3, -3, 5, -0.8)])
     assert not rep.scattered
