@@ -447,10 +447,10 @@ class RobotBrain:
         )
         decision = decide_sigma(nominal, m.shape, m.spacing_m, report, self.d_r, positions)
         before = self.mode.applied
-        # A scan that decides nothing (small hits at the range's fringe) keeps the mode, and
-        # a reduced one's zone goes on to those hits: the way may still be narrow there.
-        # Never a stop, which would keep them at the fringe for good.
-        if report.undecided and before.sigma != BLOCKED:
+        # A scan that decides nothing (small hits at the range's fringe) flies the last
+        # decision held, never a stop (which would keep those hits at the fringe for good),
+        # and a reduced mode's zone goes on to those hits: the way may be narrow there.
+        if report.undecided:
             end = report.far_end
             decision = replace(
                 self.mode.held, waypoint=None if end is None else (float(end[0]), float(end[1]))
