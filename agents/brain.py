@@ -445,16 +445,17 @@ class RobotBrain:
             ignore_xy=np.array([[q.x, q.y] for q in fresh.values()]).reshape(-1, 2),
             ignore_radius_m=m.robot.body_radius_m + 0.15,
         )
-        decision = decide_sigma(nominal, m.shape, m.spacing_m, report, self.d_r, positions)
         before = self.mode.applied
-        # A scan that decides nothing (small hits at the range's fringe) flies the last
-        # decision held, never a stop (which would keep those hits at the fringe for good),
-        # and a reduced mode's zone goes on to those hits: the way may be narrow there.
         if report.undecided:
+            # A scan that decides nothing (small hits at the range's fringe) flies the last
+            # decision held, never a stop (which would keep those hits at the fringe for
+            # good), and a reduced mode's zone goes on to those hits: the way may be narrow.
             end = report.far_end
             decision = replace(
                 self.mode.held, waypoint=None if end is None else (float(end[0]), float(end[1]))
             )
+        else:
+            decision = decide_sigma(nominal, m.shape, m.spacing_m, report, self.d_r, positions)
         self.mode = step_mode(
             self.mode,
             decision,

@@ -77,6 +77,5 @@ class ResumeGrace:
             self.recalled = frozenset()
         if now < self._until:
             ages = dict.fromkeys(ages, 0.0)
-            alive = alive | self.recalled
         self._alive_before, self._last_tick = alive, tick
         return alive, ages

@@ -363,24 +363,22 @@ def measure_passage(
     # a wall coming into view: its size is not known yet. Eq. 32-33 judge the others; if
     # those could be a field (or there are none) and the unknown ones could tip it, the scan
     # decides nothing (the strategy holds its mode), d_r' closer it will.
-    small = {i for i in constraining if clusters[i].extent_m <= robot_width_m and not occluded[i]}
-    unknown = [i for i in constraining if fringe[i] and i in small]
-    known = [i for i in constraining if i not in unknown]
-    field_like = all(i in small for i in known)
-    scattered = (
+    field_like = (
         on_path
         and not blocked
-        and len(known) >= 2
-        and field_like
-        and bool(np.all(_nearest_gaps([geoms[i] for i in known]) < formation_width_m))
+        and all(not occluded[i] and clusters[i].extent_m <= robot_width_m for i in constraining)
+    )  # (an extent only when asked: the first large obstacle settles it)
+    unknown = [i for i in constraining if fringe[i]] if field_like else []
+    known = [i for i in constraining if not fringe[i]] if field_like else []
+    scattered = len(known) >= 2 and bool(
+        np.all(_nearest_gaps([geoms[i] for i in known]) < formation_width_m)
     )
-    undecided = on_path and not blocked and not scattered and bool(unknown) and field_like
-    constraining = known
+    undecided = not scattered and bool(unknown)
     far_end = None
     if scattered or undecided:
         # The field ends at its farthest constraining obstacle: the zone the formation is in
         # (undecided: the farthest of the unknown ones, as far as the way may be narrow).
-        far = np.concatenate([locals_[i] for i in (constraining if scattered else unknown)])
+        far = np.concatenate([locals_[i] for i in (known if scattered else unknown)])
         far_end = world(far[int(np.argmax(far[:, 0]))])
     return PassageReport(
         d_max=d_max,
