@@ -434,6 +434,12 @@ class RobotBrain:
             route_index += 1
         target = waypoints[route_index]
         path_dir = math.atan2(target[1] - self.pose.y, target[0] - self.pose.x)
+        # Teammates are not obstacles. One not heard yet is taken at its mission start, as
+        # for the slots (`_positions`): on the first tick nobody has been heard, and robots
+        # abreast of the leader read as a field of posts (sigma 3, held for seconds).
+        unheard = sorted(live - set(fresh) - {self.nrid})
+        teammates = [(q.x, q.y) for q in fresh.values()]
+        teammates += [(m.start_of(n).x, m.start_of(n).y) for n in unheard]
         report = measure_passage(
             self.pose,
             np.asarray(sensors.ranges, dtype=float),
@@ -442,7 +448,7 @@ class RobotBrain:
             look_ahead_m=m.robot.lidar.range_m,
             robot_width_m=self.d_r,
             formation_width_m=formation_width(nominal, self.d_r),
-            ignore_xy=np.array([[q.x, q.y] for q in fresh.values()]).reshape(-1, 2),
+            ignore_xy=np.array(teammates, dtype=float).reshape(-1, 2),
             ignore_radius_m=m.robot.body_radius_m + 0.15,
         )
         before = self.mode.applied
