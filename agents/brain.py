@@ -49,7 +49,7 @@ from swarm.strategy import (
 )
 from swarm.topology import effective_leader, rerooted, successor, supersedes
 
-CRUISE_FRACTION = 0.5  # leader cruise speed as a fraction of v_max: followers need headroom
+CRUISE_FRACTION = 0.6  # leader cruise speed as a fraction of v_max: followers need headroom
 LAG_SLOW_M = 0.3  # [m] followers' error above which the leader slows down
 LAG_STOP_M = 1.5  # [m] ... and at which it waits for them
 WAYPOINT_REACHED_M = 1.0  # [m] a route waypoint (not the goal) counts as passed this close
