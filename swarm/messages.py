@@ -48,6 +48,8 @@ ROLES = ("leader", "follower")
 CLOCK_MODES = ("lockstep", "realtime")
 
 _INF = math.inf
+_F32_INF_BITS = 0x7F800000
+_MAX_U32 = np.maximum.reduce
 
 
 class DecodeError(ValueError):
@@ -325,9 +327,14 @@ def _as_ranges(v: Any, where: str) -> NDArray[np.float32]:
     if type(v) is not bytes or len(v) % 4 or len(v) > 4 * MAX_BEAMS:
         raise _bad(where, f"float32 bytes for at most {MAX_BEAMS} beams", v)
     a = np.frombuffer(v, dtype="<f4")
-    if not np.all((a >= 0) & (a < _INF)):  # NaN fails both comparisons
-        bad = int(np.flatnonzero(~((a >= 0) & (a < _INF)))[0])
-        raise _bad(f"{where}[{bad}]", "a finite range >= 0", float(a[bad]))
+    # One reduction on every tick's scan: as unsigned integers, the non-negative finite
+    # float32s are exactly those below +inf's bits (0x7F800000). Anything else (the sign bit
+    # set, inf, NaN) takes the exact test, which lets -0.0 through and names the culprit.
+    if len(a) and _MAX_U32(a.view("<u4")) >= _F32_INF_BITS:
+        ok = (a >= 0) & (a < _INF)  # NaN fails both comparisons
+        if not ok.all():
+            bad = int(np.flatnonzero(~ok)[0])
+            raise _bad(f"{where}[{bad}]", "a finite range >= 0", float(a[bad]))
     return a
 
 

@@ -516,6 +516,33 @@ def test_malformed_payload_is_rejected(data: Any, expected: str) -> None:
         decode(PoseMsg, data)
 
 
+@given(
+    bits=hnp.arrays(
+        np.uint32,
+        st.integers(0, 64),
+        elements=st.one_of(
+            st.integers(0, 2**32 - 1),  # any float32 at all, NaNs and negatives included
+            st.sampled_from([0x00000000, 0x80000000, 0x7F7FFFFF, 0x7F800000, 0xFF800000]),
+        ),
+    )
+)
+def test_ranges_are_accepted_exactly_when_finite_and_not_negative(bits: np.ndarray) -> None:
+    """The decoder's one-reduction test on the bits agrees with the plain comparison, -0.0
+    included; a rejection names the first bad beam."""
+    ranges = bits.astype("<u4").view("<f4")
+    msg = dataclasses.replace(EXAMPLES[SensorsMsg], ranges=ranges)
+    with np.errstate(invalid="ignore"):
+        good = (ranges >= 0) & (ranges < np.inf)
+    if good.all():
+        decoded = decode(SensorsMsg, encode(msg))
+        assert decoded.ranges.view("<u4").tolist() == bits.tolist()
+    else:
+        with pytest.raises(
+            DecodeError, match=rf"SensorsMsg\.ranges\[{int(np.flatnonzero(~good)[0])}\]"
+        ):
+            decode(SensorsMsg, encode(msg))
+
+
 def test_decode_accepts_bytearray_and_memoryview() -> None:
     raw = encode(EXAMPLES[PoseMsg])
     assert decode(PoseMsg, bytearray(raw)) == EXAMPLES[PoseMsg]
