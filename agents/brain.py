@@ -34,7 +34,7 @@ from swarm.kinematics import (
 )
 from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
 from swarm.params import Mission
-from swarm.perception import measure_passage
+from swarm.perception import PassageReport, measure_passage, width_resolution_m
 from swarm.strategy import (
     BLOCKED,
     HETEROGENEOUS,
@@ -106,6 +106,7 @@ class RobotBrain:
     _formation_key: tuple | None = None  # the formation being taken up (`_taking_up`) ...
     _taken_up: bool = False  # ... and whether this robot has reached its slot in it once
     _nominal_key: frozenset[int] = frozenset()
+    _passage_xy: np.ndarray | None = None  # the passage waypoint of the last plan (world)
     _plan: LeaderPlan | None = None
     _plan_inputs: tuple[SensorsMsg, dict[int, PoseMsg], set[int]] | None = None  # owed plan
     _last_encoders: tuple[int, int, int] | None = None  # (tick, count_left, count_right)
@@ -462,6 +463,8 @@ class RobotBrain:
             )
         else:
             decision = decide_sigma(nominal, m.shape, m.spacing_m, report, self.d_r, positions)
+            report, decision = self._hold_opening(report, decision, nominal, positions)
+        self._passage_xy = report.waypoint
         self.mode = step_mode(
             self.mode,
             decision,
@@ -520,6 +523,33 @@ class RobotBrain:
         self.formation = msg
         self._plan = LeaderPlan(target, path_dir, applied, bool(at_goal or blocked))
         return out, events
+
+    def _hold_opening(
+        self,
+        report: PassageReport,
+        decision: Decision,
+        nominal: FormationMatrix,
+        positions: dict[int, np.ndarray],
+    ) -> tuple[PassageReport, Decision]:
+        """The opening the last plan took, instead of this scan's widest (a detour), when the
+        widest is no wider than the scan resolves and the held one makes the same decision
+        (σ and shape). Two equal openings beside an obstacle otherwise take turns with the
+        noise and the beam pattern, and the formation swings from one to the other."""
+        last, best = self._passage_xy, report.passage
+        if not report.detour or last is None or best is None:
+            return report, decision
+        held = min(report.passages, key=lambda p: math.dist(p.waypoint, last))
+        if held is best or math.dist(held.waypoint, last) > self.d_r:
+            return report, decision  # the same opening, or the last one is not in sight
+        far_m = math.dist(held.waypoint, (self.pose.x, self.pose.y))
+        if best.width_m - held.width_m > width_resolution_m(self.mission.robot.lidar, far_m):
+            return report, decision
+        alt = replace(report, passage=held, d_max=held.width_m, waypoint=held.waypoint)
+        m = self.mission
+        kept = decide_sigma(nominal, m.shape, m.spacing_m, alt, self.d_r, positions)
+        if (kept.sigma, kept.shape) != (decision.sigma, decision.shape):
+            return report, decision
+        return alt, kept
 
     def _drive(self, sensors: SensorsMsg, fresh: dict[int, PoseMsg]) -> Twist:
         """The leader's command toward what the last plan decided, from where it is now."""

@@ -34,7 +34,9 @@ Pipeline of `measure_passage`, and the decisions it makes:
    (a lower bound: we do not look farther aside), kept only if the straight line from the
    robot to its waypoint crosses no cluster and passes no hit farther than d_r' from the
    robot within d_r'/2. If no cluster is on the path line and none straddles it (clusters on
-   one side only, or none), the way is open: d_max = inf, waypoint None.
+   one side only, or none), the way is open: d_max = inf, waypoint None. A widest candidate
+   is a *detour* (`detour`): the leader may keep the opening it took before if that one is
+   as wide as a scan resolves (`width_resolution_m`; agents.brain).
 8. **Blocked.** Obstacles on the path and no candidate at least d_r' wide: d_max is the widest
    candidate (0.0 when there is none), and the formation must stop.
 9. **Scattered (eq. 32-33).** At least two clusters, every cluster's extent <= d_r', and each
@@ -68,6 +70,7 @@ NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing
 EXTENT_DIRECT_MAX = 48  # up to this many points, all pairs are cheaper than a convex hull
 OPEN_SIDE = -1  # cluster index of the open side of a side opening (Passage.clusters)
 OCCLUDED_GAP_RAD = math.radians(15.0)  # a gap this close to the line of sight is out of sight
+NOISE_SIGMAS = 3.0  # a hit is known to this many sigmas of the lidar's Gaussian noise
 
 
 def _frozen(a: ArrayLike) -> NDArray[np.float64]:
@@ -130,6 +133,8 @@ class PassageReport:
     # scattered field (world), where its zone ends; of the unknown ones when undecided; None
     # otherwise
     undecided: bool = False  # whether a field hinges on small hits at the range's fringe
+    detour: bool = False  # the bottleneck is the widest candidate (step 7), not a gap the
+    # path crosses: another candidate would do as well if as wide
 
     @property
     def open(self) -> bool:
@@ -330,6 +335,7 @@ def measure_passage(
 
     candidates = [p for i, p in enumerate(neighbours) if i not in occluded_gap]
     bottleneck: Passage | None = None
+    detour = False
     if passable:
         bottleneck = min(passable, key=lambda p: p.width_m)
     elif on_path:
@@ -338,6 +344,7 @@ def measure_passage(
         )
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
+            detour = True
     blocked = on_path and not any(p.width_m >= robot_width_m for p in candidates)
 
     if not on_path:
@@ -390,7 +397,20 @@ def measure_passage(
         blocked=blocked,
         far_end=far_end,
         undecided=undecided,
+        detour=detour and not blocked and bottleneck is not None,
     )
+
+
+def width_resolution_m(spec: LidarSpec, distance_m: float) -> float:
+    """How much [m] two scans may disagree on the width of one gap `distance_m` away: each of
+    its two edges is known to one beam's spacing there and to NOISE_SIGMAS of the noise.
+
+    >>> round(width_resolution_m(LidarSpec(beams=360, range_m=8.0), 5.0), 3)
+    0.175
+    """
+    full = spec.fov_rad >= 2 * math.pi - 1e-9
+    step = spec.fov_rad / max(spec.beams if full else spec.beams - 1, 1)
+    return 2.0 * (distance_m * step + NOISE_SIGMAS * spec.noise_m)
 
 
 def _multipoint(points: NDArray[np.float64]) -> shapely.Geometry:
