@@ -124,14 +124,18 @@ def avoid(
     # Already closer than `need` (squeezed): accept a candidate that gets at most a little
     # closer (sliding along the obstacle), never below a hard floor beside the body.
     floor = p.body_radius_m + HARD_MARGIN_M
-    feasible = clear >= max(floor, min(need, now_clear) - SQUEEZE_SLACK_M)
-    if not feasible.any():
-        # Nothing keeps clear: turn in place toward the most open side.
-        k = int(np.argmax(np.where(vs == 0.0, clear, -np.inf)))
-        return Twist(0.0, float(ws[k])), True
+    keep = max(floor, min(need, now_clear) - SQUEEZE_SLACK_M)
+    feasible = clear >= keep
     if goal_robot is None:
         direction = np.array([math.cos(cmd.omega * p.horizon_s / 2), math.sin(0.0)])
         goal_robot = direction * max(cmd.v, 0.1) * p.horizon_s
+    if not feasible.any():
+        # Nothing keeps clear: turn in place, as a wedged robot does (below). Every turn in
+        # place has the clearance of where the robot stands, so none is "most open": taking
+        # the first of them turned every such robot clockwise, against its committed escape,
+        # and a robot facing a wall swung back and forth for a minute (big robots, a
+        # corridor's exit).
+        return Twist(0.0, _wedged_turn(goal_robot, pts, keep, p, escape_sign)), True
     end = paths[:, -1, :]
     dist = np.hypot(end[:, 0] - goal_robot[0], end[:, 1] - goal_robot[1])
     # Progress to the goal, a small preference for twists close to the command, and a price on
@@ -149,10 +153,19 @@ def avoid(
     if vs[k] == 0.0 and far > 0.3:
         # Wedged (no forward arc is clear; it cannot reverse): turn in place toward the clear
         # direction nearest the goal, so that next tick a forward arc opens up.
-        if escape_sign:
-            return Twist(0.0, math.copysign(ESCAPE_RATE * p.w_max, escape_sign)), True
-        return Twist(0.0, _escape_turn(goal_robot, pts, need, p)), True
+        return Twist(0.0, _wedged_turn(goal_robot, pts, keep, p, escape_sign)), True
     return Twist(float(vs[k]), float(ws[k])), True
+
+
+def _wedged_turn(
+    goal_robot: NDArray, pts: NDArray, keep: float, p: AvoidanceParams, escape_sign: float
+) -> float:
+    """Yaw rate [rad/s] of a robot that can only turn in place: the escape it committed to,
+    else toward the direction nearest the goal that keeps `keep` [m] clear (a squeezed
+    robot's own bound: with the unsqueezed one no direction is clear beside a wall)."""
+    if escape_sign:
+        return math.copysign(ESCAPE_RATE * p.w_max, escape_sign)
+    return _escape_turn(goal_robot, pts, keep, p)
 
 
 def _escape_turn(goal_robot: NDArray, pts: NDArray, need: float, p: AvoidanceParams) -> float:

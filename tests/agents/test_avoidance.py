@@ -53,3 +53,32 @@ def test_the_single_arc_of_the_fast_path_is_the_general_rollout(v, w, horizon, s
     positions `arc_rollout` gives for that twist, straight lines (w ~ 0) included."""
     general = arc_rollout(np.array([v]), np.array([w]), horizon, steps)
     np.testing.assert_array_equal(_one_arc(v, w, horizon, steps), general)
+
+
+def _wall_facing(side: float, gap_m: float) -> np.ndarray:
+    """A straight wall `gap_m` from the robot's centre that it faces at 75 degrees to its
+    heading, on `side` (+1 left): every forward arc closes in on it."""
+    a = side * math.radians(75.0)
+    normal, along = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+    return gap_m * normal + np.linspace(-1.5, 1.5, 61)[:, None] * along
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_a_robot_pinned_to_a_wall_turns_toward_its_goal_not_always_clockwise(side):
+    """Closer to the wall than any twist may keep (even turning in place), the robot turns in
+    place toward the open side where its goal is. Every turn in place has the same clearance,
+    and taking the first of them turned it clockwise whichever side the wall was on."""
+    wall = _wall_facing(side, PARAMS.body_radius_m + 0.04)  # under the 5 cm floor
+    goal = np.array([1.5, -side * 1.0])  # ahead, away from the wall
+    safe, changed = avoid(Twist(0.4, 0.0), goal, wall, PARAMS)
+    assert changed and safe.v == 0.0
+    assert math.copysign(1.0, safe.omega) == -side  # away from the wall, toward the goal
+
+
+@pytest.mark.parametrize("escape", [1.0, -1.0])
+def test_a_pinned_robot_keeps_the_escape_it_committed_to(escape):
+    """A robot already turning out of a wedge one way is not swung the other way by a tick
+    in which no twist keeps clear (the two directions alternated, and it stayed put)."""
+    wall = _wall_facing(1.0, PARAMS.body_radius_m + 0.04)
+    safe, changed = avoid(Twist(0.4, 0.0), np.array([1.5, -1.0]), wall, PARAMS, escape)
+    assert changed and safe.v == 0.0 and math.copysign(1.0, safe.omega) == escape
