@@ -34,7 +34,7 @@ from swarm.kinematics import (
 )
 from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
 from swarm.params import Mission
-from swarm.perception import PassageReport, measure_passage, width_resolution_m
+from swarm.perception import NOISE_SIGMAS, PassageReport, measure_passage, width_resolution_m
 from swarm.strategy import (
     BLOCKED,
     HETEROGENEOUS,
@@ -60,7 +60,6 @@ REASSIGN_S = 2.0  # [s] how often the leader reconsiders the slot assignment
 REASSIGN_GAIN = 0.7  # a new assignment must cut the squared travel below this fraction
 CHAIN_TRUST_M = 0.25  # [m] a chain leader this far off its slot lends its heading only partly
 CHAIN_FAR_M = 0.5  # [m] a chain leader this far off its slot is no reference (`_taking_up`)
-NOISE_TOL_SIGMAS = 3.0  # a formation this many lidar noise sigmas tighter is no tighter
 HEADING_TRUST_SPEED = 0.3  # fraction of v_max below which a chain leader's heading counts less
 STALE_S = 1.0  # [s] of simulated time without a pose: that robot is lost ...
 STALE_WALL_S = 0.5  # [s] ... if it is also this old in wall-clock time
@@ -472,7 +471,7 @@ class RobotBrain:
             path_dir_rad=path_dir,
             follower_xy={n: (q.x, q.y) for n, q in fresh.items()},
             robot_width_m=self.d_r,
-            noise_tol_m=NOISE_TOL_SIGMAS * m.robot.lidar.noise_m,
+            noise_tol_m=NOISE_SIGMAS * m.robot.lidar.noise_m,  # tighter by noise: no tighter
         )
         applied = self.mode.applied
         if (applied.sigma, applied.shape, round(applied.scale, 3)) != (
