@@ -408,7 +408,8 @@ class RobotBrain:
         if took_over:
             epoch += 1
             events.append(("leader", f"robot {self.nrid} leads, epoch {epoch}"))
-        positions = self._positions(fresh, live)
+        whereabouts = self._whereabouts(fresh, live)
+        positions = self._positions(whereabouts)
         key = frozenset(live)
         if took_over or self._nominal is None or self._nominal_key != key:
             # The nominal shape for the live set, rooted at this leader, slots by least travel;
@@ -434,12 +435,10 @@ class RobotBrain:
             route_index += 1
         target = waypoints[route_index]
         path_dir = math.atan2(target[1] - self.pose.y, target[0] - self.pose.x)
-        # Teammates are not obstacles. One not heard yet is taken at its mission start, as
-        # for the slots (`_positions`): on the first tick nobody has been heard, and robots
-        # abreast of the leader read as a field of posts (sigma 3, held for seconds).
-        unheard = sorted(live - set(fresh) - {self.nrid})
-        teammates = [(q.x, q.y) for q in fresh.values()]
-        teammates += [(m.start_of(n).x, m.start_of(n).y) for n in unheard]
+        # Teammates are not obstacles, where they are heard or else where they started: on
+        # the first tick nobody has been heard, and robots abreast of the leader read as a
+        # field of posts (sigma 3, held for seconds).
+        teammates = [xy for n, xy in whereabouts.items() if n != self.nrid]
         report = measure_passage(
             self.pose,
             np.asarray(sensors.ranges, dtype=float),
@@ -534,6 +533,7 @@ class RobotBrain:
         widest is no wider than the scan resolves and the held one makes the same decision
         (σ and shape). Two equal openings beside an obstacle otherwise take turns with the
         noise and the beam pattern, and the formation swings from one to the other."""
+        m = self.mission
         last, best = self._passage_xy, report.passage
         if not report.detour or last is None or best is None:
             return report, decision
@@ -541,10 +541,9 @@ class RobotBrain:
         if held is best or math.dist(held.waypoint, last) > self.d_r:
             return report, decision  # the same opening, or the last one is not in sight
         far_m = math.dist(held.waypoint, (self.pose.x, self.pose.y))
-        if best.width_m - held.width_m > width_resolution_m(self.mission.robot.lidar, far_m):
+        if best.width_m - held.width_m > width_resolution_m(m.robot.lidar, far_m):
             return report, decision
         alt = replace(report, passage=held, d_max=held.width_m, waypoint=held.waypoint)
-        m = self.mission
         kept = decide_sigma(nominal, m.shape, m.spacing_m, alt, self.d_r, positions)
         if (kept.sigma, kept.shape) != (decision.sigma, decision.shape):
             return report, decision
@@ -610,13 +609,20 @@ class RobotBrain:
             held=replace(self.mode.held, matrix=best),
         )
 
-    def _positions(self, fresh: dict[int, PoseMsg], live: set[int]) -> dict[int, np.ndarray]:
-        """Every live robot's position in the leader's frame (for slot assignment); a robot
-        not heard yet is taken at its mission start."""
-        pts = {n: world_to_robot(self.pose, [q.x, q.y]) for n, q in fresh.items()}
+    def _whereabouts(
+        self, fresh: dict[int, PoseMsg], live: set[int]
+    ) -> dict[int, tuple[float, float]]:
+        """Every live robot's position (world [m]): its pose heard, this robot's own, or for
+        a robot not heard yet its mission start."""
+        xy = {n: (q.x, q.y) for n, q in fresh.items()}
         for n in live - set(fresh):
-            start = self.mission.start_of(n)
-            pts[n] = world_to_robot(self.pose, [start.x, start.y])
+            start = self.pose if n == self.nrid else self.mission.start_of(n)
+            xy[n] = (start.x, start.y)
+        return xy
+
+    def _positions(self, whereabouts: dict[int, tuple[float, float]]) -> dict[int, np.ndarray]:
+        """`_whereabouts` in the leader's frame (for slot assignment)."""
+        pts = {n: world_to_robot(self.pose, list(xy)) for n, xy in whereabouts.items()}
         pts[self.nrid] = np.zeros(2)
         return pts
 

@@ -33,6 +33,17 @@ class LidarSpec:
         """(beams, 2) robot-frame unit vectors of the beams (cos, sin of `angles`), cached."""
         return beam_unit_vectors(self.beams, self.fov_rad)
 
+    @property
+    def beam_step_rad(self) -> float:
+        """Angle [rad] between neighbouring beams (a single beam of a partial fan: its fov).
+
+        >>> LidarSpec(beams=4).beam_step_rad == math.pi / 2
+        True
+        """
+        if self.fov_rad >= 2 * math.pi - 1e-9:
+            return 2 * math.pi / self.beams
+        return self.fov_rad / max(self.beams - 1, 1)
+
     def nearest_beam(self, bearing_rad: float) -> tuple[int, float]:
         """Index of the beam nearest a robot-frame bearing, and its angular distance [rad].
 
@@ -44,10 +55,10 @@ class LidarSpec:
         if self.beams == 1:
             k = 0
         elif full:
-            step = 2 * math.pi / self.beams
+            step = self.beam_step_rad
             k = round(((bearing_rad + math.pi) % (2 * math.pi)) / step) % self.beams
         else:
-            step = self.fov_rad / (self.beams - 1)
+            step = self.beam_step_rad
             k = min(max(round((bearing_rad + self.fov_rad / 2) / step), 0), self.beams - 1)
         a = float(self.angles()[k])
         return k, abs((a - bearing_rad + math.pi) % (2 * math.pi) - math.pi)

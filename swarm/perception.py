@@ -408,9 +408,7 @@ def width_resolution_m(spec: LidarSpec, distance_m: float) -> float:
     >>> round(width_resolution_m(LidarSpec(beams=360, range_m=8.0), 5.0), 3)
     0.175
     """
-    full = spec.fov_rad >= 2 * math.pi - 1e-9
-    step = spec.fov_rad / max(spec.beams if full else spec.beams - 1, 1)
-    return 2.0 * (distance_m * step + NOISE_SIGMAS * spec.noise_m)
+    return 2.0 * (distance_m * spec.beam_step_rad + NOISE_SIGMAS * spec.noise_m)
 
 
 def _multipoint(points: NDArray[np.float64]) -> shapely.Geometry:
