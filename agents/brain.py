@@ -34,7 +34,7 @@ from swarm.kinematics import (
 )
 from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
 from swarm.params import Mission
-from swarm.perception import NOISE_SIGMAS, PassageReport, measure_passage, width_resolution_m
+from swarm.perception import NOISE_SIGMAS, PassageReport, measure_passage
 from swarm.strategy import (
     BLOCKED,
     HETEROGENEOUS,
@@ -529,10 +529,12 @@ class RobotBrain:
         nominal: FormationMatrix,
         positions: dict[int, np.ndarray],
     ) -> tuple[PassageReport, Decision]:
-        """The opening the last plan took, instead of this scan's widest (a detour), when the
-        widest is no wider than the scan resolves and the held one makes the same decision
-        (σ and shape). Two equal openings beside an obstacle otherwise take turns with the
-        noise and the beam pattern, and the formation swings from one to the other."""
+        """The opening the last plan took, instead of this scan's widest (a detour), while it
+        is in sight and makes the same decision (σ and shape). Openings on either side of an
+        obstacle otherwise take turns: equal ones with the noise and the beam pattern, and
+        any one that drops out of a scan or two (seen past a corner) is replaced by the
+        other, which the widest rule then left for it again. Each swap turns the formation
+        around; a wider opening is worth one only if it lets a less reduced formation through."""
         m = self.mission
         last, best = self._passage_xy, report.passage
         if not report.detour or last is None or best is None:
@@ -540,9 +542,6 @@ class RobotBrain:
         held = min(report.passages, key=lambda p: math.dist(p.waypoint, last))
         if held is best or math.dist(held.waypoint, last) > self.d_r:
             return report, decision  # the same opening, or the last one is not in sight
-        far_m = math.dist(held.waypoint, (self.pose.x, self.pose.y))
-        if best.width_m - held.width_m > width_resolution_m(m.robot.lidar, far_m):
-            return report, decision
         alt = replace(report, passage=held, d_max=held.width_m, waypoint=held.waypoint)
         kept = decide_sigma(nominal, m.shape, m.spacing_m, alt, self.d_r, positions)
         if (kept.sigma, kept.shape) != (decision.sigma, decision.shape):

@@ -35,8 +35,8 @@ Pipeline of `measure_passage`, and the decisions it makes:
    robot to its waypoint crosses no cluster and passes no hit farther than d_r' from the
    robot within d_r'/2. If no cluster is on the path line and none straddles it (clusters on
    one side only, or none), the way is open: d_max = inf, waypoint None. A widest candidate
-   is a *detour* (`detour`): the leader may keep the opening it took before if that one is
-   as wide as a scan resolves (`width_resolution_m`; agents.brain).
+   is a *detour* (`detour`): the leader may keep the opening it took before instead, while
+   that one makes the same decision (agents.brain).
 8. **Blocked.** Obstacles on the path and no candidate at least d_r' wide: d_max is the widest
    candidate (0.0 when there is none), and the formation must stop.
 9. **Scattered (eq. 32-33).** At least two clusters, every cluster's extent <= d_r', and each
@@ -399,16 +399,6 @@ def measure_passage(
         undecided=undecided,
         detour=detour and not blocked and bottleneck is not None,
     )
-
-
-def width_resolution_m(spec: LidarSpec, distance_m: float) -> float:
-    """How much [m] two scans may disagree on the width of one gap `distance_m` away: each of
-    its two edges is known to one beam's spacing there and to NOISE_SIGMAS of the noise.
-
-    >>> round(width_resolution_m(LidarSpec(beams=360, range_m=8.0), 5.0), 3)
-    0.175
-    """
-    return 2.0 * (distance_m * spec.beam_step_rad + NOISE_SIGMAS * spec.noise_m)
 
 
 def _multipoint(points: NDArray[np.float64]) -> shapely.Geometry:

@@ -1,11 +1,9 @@
 """Two openings beside an obstacle dead ahead (a detour, swarm.perception step 7): the leader
-keeps the one it took while the other is no wider than the scan resolves and the held one
-makes the same decision (agents.brain.RobotBrain._hold_opening). Its scans are replaced by
-crafted reports, so the rule is tested apart from the geometry that produces them."""
+keeps the one it took while that one is in sight and makes the same decision as the widest
+(agents.brain.RobotBrain._hold_opening). Its scans are replaced by crafted reports, so the
+rule is tested apart from the geometry that produces them."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import pytest
@@ -16,7 +14,7 @@ from swarm.formation import formation_width, library_shape, threshold_ratio
 from swarm.kinematics import Pose2D
 from swarm.messages import PoseMsg, SensorsMsg
 from swarm.params import LidarSpec, Mission, RobotParams, RobotStart
-from swarm.perception import Passage, PassageReport, width_resolution_m
+from swarm.perception import Passage, PassageReport
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -30,7 +28,8 @@ STARTS = (
     RobotStart(3, -1.0, -0.8, 0.0),
 )
 LEFT, RIGHT = (4.0, 2.0), (4.0, -2.0)  # the openings' waypoints, ~4.5 m away
-RESOLVED = width_resolution_m(LIDAR, math.hypot(*LEFT))  # ~0.16 m
+SHRINK_HIGH = formation_width(TRIANGLE, D_R)  # D_Fmax, ~2.84 m: the triangle as it is
+SHRINK_LOW = threshold_ratio(TRIANGLE, D_R) * SHRINK_HIGH  # ~2.41 m
 
 
 def _opening(width: float, at: tuple[float, float]) -> Passage:
@@ -39,9 +38,10 @@ def _opening(width: float, at: tuple[float, float]) -> Passage:
     return Passage(width, a, b, np.array(at), (0, 1))
 
 
-def _scan(left: float, right: float, *, detour: bool = True) -> PassageReport:
-    """A block dead ahead with an opening of width `left` and one of `right` beside it."""
-    openings = (_opening(right, RIGHT), _opening(left, LEFT))
+def _scan(left: float | None, right: float | None, *, detour: bool = True) -> PassageReport:
+    """A block dead ahead with an opening of width `left` and one of `right` beside it (None:
+    that one is out of this scan)."""
+    openings = tuple(_opening(w, at) for w, at in ((right, RIGHT), (left, LEFT)) if w is not None)
     best = max(openings, key=lambda p: p.width_m)
     return PassageReport(
         d_max=best.width_m, waypoint=best.waypoint, passage=best, passages=openings,
@@ -78,19 +78,28 @@ def test_an_opening_as_wide_as_resolved_does_not_take_the_formation_over(monkeyp
     assert _fly(monkeypatch, scans) == [LEFT, LEFT, LEFT]
 
 
-def test_the_held_opening_is_let_go_when_clearly_narrower(monkeypatch):
-    w = 2.75  # both still in the shrink band: only the widths differ
-    assert w - RESOLVED - 0.05 > threshold_ratio(TRIANGLE, D_R) * formation_width(TRIANGLE, D_R)
-    scans = [_scan(w + 0.02, w), _scan(w - RESOLVED - 0.05, w)]
-    assert _fly(monkeypatch, scans) == [LEFT, RIGHT]
+def test_a_clearly_wider_opening_making_the_same_decision_does_not_take_over(monkeypatch):
+    """Both let the shrunk triangle through: a swap would turn the formation for nothing."""
+    w = 2.8
+    assert w - 0.35 > SHRINK_LOW and w + 0.03 < SHRINK_HIGH  # all in the shrink band
+    scans = [_scan(w + 0.02, w), _scan(w - 0.35, w), _scan(w - 0.2, w + 0.03)]
+    assert _fly(monkeypatch, scans) == [LEFT, LEFT, LEFT]
+
+
+def test_an_opening_out_of_sight_is_let_go_and_the_other_one_held(monkeypatch):
+    """Seen past a corner, the held one drops out of a scan: the other one is taken, and then
+    kept when the first comes back wider (they took turns before, for a minute). Both make
+    a column, whose decision the widths do not change."""
+    w = 1.6
+    assert w > D_R and w + 0.4 < SHRINK_LOW  # all too narrow for the shrunk triangle
+    scans = [_scan(w + 0.3, w), _scan(None, w), _scan(w + 0.3, w), _scan(w + 0.4, w)]
+    assert _fly(monkeypatch, scans) == [LEFT, RIGHT, RIGHT, RIGHT]
 
 
 def test_the_held_opening_is_let_go_when_it_would_change_the_decision(monkeypatch):
     """Just below the shrink band the held one would make a column, just above it the other
-    one lets the shrunk triangle through: the wider one is taken, resolved or not."""
-    band_low = threshold_ratio(TRIANGLE, D_R) * formation_width(TRIANGLE, D_R)
-    below, above = band_low - 0.04, band_low + 0.04
-    assert above - below < RESOLVED
+    one lets the shrunk triangle through: the wider one is taken, however little wider."""
+    below, above = SHRINK_LOW - 0.04, SHRINK_LOW + 0.04
     scans = [_scan(above, below), _scan(below, above)]
     assert _fly(monkeypatch, scans) == [LEFT, RIGHT]
 

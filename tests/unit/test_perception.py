@@ -22,7 +22,6 @@ from swarm.perception import (
     cluster_hits,
     measure_passage,
     scan_points,
-    width_resolution_m,
 )
 
 SPEC = LidarSpec(beams=360, range_m=8.0)
@@ -373,13 +372,3 @@ def test_a_block_dead_ahead_is_a_detour_and_a_corridor_is_not():
     assert block.passage in block.passages
     assert not measure(Pose2D(0, 0, 0), corridor(3.0)).detour
     assert not measure(Pose2D(0, 0, 0), []).detour  # open
-
-
-@pytest.mark.parametrize("beams", [90, 360, 1440])
-def test_width_resolution_grows_with_distance_beam_spacing_and_noise(beams):
-    spec = LidarSpec(beams=beams, range_m=8.0)
-    near, far = width_resolution_m(spec, 2.0), width_resolution_m(spec, 6.0)
-    assert 0 < near < far
-    assert far == pytest.approx(2 * 6.0 * 2 * math.pi / beams)  # one beam per edge
-    noisy = dataclasses.replace(spec, noise_m=0.02)
-    assert width_resolution_m(noisy, 6.0) == pytest.approx(far + 2 * 3 * 0.02)
