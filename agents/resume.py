@@ -36,14 +36,22 @@ class ResumeGrace:
     _seen: set[int] = field(default_factory=set)  # recalled peers whose token came back
     _alive_before: set[int] = field(default_factory=set)  # the tick's own set, not mutated
     _last_tick: int | None = None
+    _unsure: bool = False  # away or not is told by the tick after the first one (`begin`)
+    _first_view: bool = False  # the next `view` is the first tick after the silence
 
-    def begin(self, first_tick: int) -> None:
-        """A tick after a silence is about to run on sensors from `first_tick` on. If the
-        world's clock moved on meanwhile, this robot was away (the world waits for a live
-        robot in lockstep), and the tokens up at its last tick are recalled."""
-        self._away = self._last_tick is not None and first_tick > self._last_tick + 1
+    def begin(self, tick: int) -> None:
+        """A tick after a silence is about to run on sensors up to `tick` (the newest of what
+        came). If the world's clock moved on meanwhile, this robot was away (the world
+        waits for a live robot in lockstep), and the tokens up at its last tick are recalled.
+        If it did not, they are recalled for this tick still: the sensors may be the ones the
+        world sent before it stopped waiting for us, kept by the socket while we were frozen,
+        and then the next ones skip. The next tick tells (`view`)."""
+        last = self._last_tick
+        self._away = last is not None and tick > last + 1
+        self._unsure = last is not None and not self._away
         self._recall_ends, self._seen = {}, set()
-        self.recalled = frozenset(self._alive_before - {self.nrid}) if self._away else frozenset()
+        keep = self._away or self._unsure
+        self.recalled = frozenset(self._alive_before - {self.nrid}) if keep else frozenset()
 
     def start(self, now: float, members: Iterable[int] = ()) -> None:
         """The grace runs from `now` [s, wall clock], once the formation state in force has
@@ -51,7 +59,8 @@ class ResumeGrace:
         the recalled peers stay up until their tokens are back (then for one more grace, for
         their poses to come) or the mesh had time to form without them."""
         self._until = now + self.grace_s
-        if self._away:
+        self._first_view = True
+        if self._away or self._unsure:
             peers = (set(self.recalled) | set(members)) - {self.nrid}
             self._recall_ends = dict.fromkeys(peers, now + self.mesh_s)
             self.recalled = frozenset(peers)
@@ -62,6 +71,14 @@ class ResumeGrace:
         """The tokens and pose ages [s] the tick at `now` acts on: in the grace, every pose as
         just heard; while a peer is recalled, its token up and its pose as just heard; after
         that, as seen."""
+        if self._first_view:
+            self._first_view = False
+        elif self._unsure:
+            self._unsure = False
+            if tick == self._last_tick + 1:  # the world waited for us: tokens gone are gone
+                self._recall_ends, self.recalled = {}, frozenset()
+            else:
+                self._away = True
         if self._recall_ends:
             ends = self._recall_ends
             for n in ends.keys() & alive - self._seen:  # its link is made: a last grace

@@ -631,7 +631,7 @@ class RobotProcess:
                 for f in incoming:
                     brain.offer_formation(f)
                 if may_ask and must_ask_first():
-                    self.grace.begin(batch[0].tick)
+                    self.grace.begin(sensors.tick)
                     with self.inbox.lock:  # the clock is the world's: states are this recent
                         now_t = self.inbox.now_t
                         self.inbox.now_t = sensors.t if now_t is None else max(now_t, sensors.t)

@@ -93,14 +93,32 @@ def test_without_the_grace_the_same_robot_takes_the_lead_back():
 
 def test_a_pause_of_the_world_recalls_no_token():
     """The world waited (for another robot's lease): no tick was missed, so this robot was not
-    away, and a token that went while it waited went for good."""
+    away, and a token that went while it waited went for good. Its first tick cannot tell a
+    pause from a message kept while it was frozen, so it waits one tick more."""
     grace = ResumeGrace(3)
     grace.view(0.0, 10, {1, 2, 3}, {1: 0.0, 2: 0.0})
     grace.begin(11)
     grace.start(1.2)
-    alive, ages = grace.view(1.2, 11, {2, 3}, {1: 1.2, 2: 1.2})
-    assert alive == {2, 3}
+    assert grace.view(1.2, 11, {2, 3}, {1: 1.2, 2: 1.2})[0] == {1, 2, 3}
+    alive, ages = grace.view(1.21, 12, {2, 3}, {1: 1.21, 2: 0.0})
+    assert alive == {2, 3} and grace.recalled == frozenset()
     assert ages == {1: 0.0, 2: 0.0}  # old poses still count as heard in the grace
+
+
+def test_a_message_kept_while_frozen_then_the_world_moved_on_recalls_the_tokens():
+    """Found with a stop and resume of a follower next in line: the world's sensors sent just
+    before it stopped waiting for the frozen robot were in its socket when it thawed, so its
+    first tick followed its last. The next one skipped 50 ticks: it had been away, and its
+    links, timed out meanwhile, were being made again (tokens gone). It took the lead from
+    the live leader with epoch 3 in 2 of 5 runs."""
+    grace = ResumeGrace(3)
+    grace.view(0.0, 700, {2, 3, 4}, {2: 0.0, 4: 0.0})
+    grace.begin(701)
+    grace.start(1.3, members=(2, 3, 4))
+    assert grace.view(1.3, 701, {3}, {2: 1.3, 4: 1.3})[0] == {2, 3, 4}
+    for k, dt in enumerate((0.01, 1.5, 3.0)):  # beyond the grace, the links still not back
+        alive, ages = grace.view(1.3 + dt, 751 + k, {3}, {2: 1.3 + dt, 4: 1.3 + dt})
+        assert alive == {2, 3, 4} and ages == {2: 0.0, 4: 0.0}
 
 
 def _members(state: FormationMsg) -> tuple[int, ...]:
