@@ -38,7 +38,9 @@ Pipeline of `measure_passage`, and the decisions it makes:
    is a *detour* (`detour`): the leader may keep the opening it took before instead, while
    that one makes the same decision (agents.brain).
 8. **Blocked.** Obstacles on the path and no candidate at least d_r' wide: d_max is the widest
-   candidate (0.0 when there is none), and the formation must stop.
+   candidate (0.0 when there is none), and the formation must stop. Unless a gap out of
+   sight (step 6) is at least d_r' wide: it may be the way, and the scan is undecided
+   (step 10) instead, with far_end None.
 9. **Scattered (eq. 32-33).** At least two clusters, every cluster's extent <= d_r', and each
    cluster's gap to its nearest other cluster < D_Fmax (eq. 32's D_i, measured as nearest
    neighbour so that posts at different ranges are not paired across the field), the way not
@@ -47,7 +49,8 @@ Pipeline of `measure_passage`, and the decisions it makes:
    the near end of a wall coming into view (both look alike there): it is left out of step 9.
    If the clusters left could be a field (all small, or none) and such unknown ones
    constrain the path, the scan decides nothing (`undecided`; far_end is then the farthest
-   unknown point): the strategy holds its mode until they are d_r' closer.
+   unknown point): the strategy holds its mode until they are d_r' closer. So does a scan
+   whose only way may be a gap out of sight (step 8).
 """
 
 from __future__ import annotations
@@ -345,7 +348,13 @@ def measure_passage(
         if candidates:
             bottleneck = max(candidates, key=lambda p: p.width_m)
             detour = True
-    blocked = on_path and not any(p.width_m >= robot_width_m for p in candidates)
+    # A gap seen end-on (out of sight) wide enough for a robot may be the way through: with
+    # no other way, the scan decides nothing (the strategy holds its mode, and the leader goes
+    # on until it sees the gap) instead of stopping for good where it cannot see it.
+    unseen_way = not any(p.width_m >= robot_width_m for p in candidates) and any(
+        neighbours[i].width_m >= robot_width_m for i in occluded_gap
+    )
+    blocked = on_path and not unseen_way and not any(p.width_m >= robot_width_m for p in candidates)
 
     if not on_path:
         d_max, waypoint, bottleneck = math.inf, None, None
@@ -380,9 +389,9 @@ def measure_passage(
     scattered = len(known) >= 2 and bool(
         np.all(_nearest_gaps([geoms[i] for i in known]) < formation_width_m)
     )
-    undecided = not scattered and bool(unknown)
+    undecided = (not scattered and bool(unknown)) or (on_path and unseen_way)
     far_end = None
-    if scattered or undecided:
+    if scattered or (undecided and unknown):
         # The field ends at its farthest constraining obstacle: the zone the formation is in
         # (undecided: the farthest of the unknown ones, as far as the way may be narrow).
         far = np.concatenate([locals_[i] for i in (known if scattered else unknown)])

@@ -372,3 +372,19 @@ def test_a_block_dead_ahead_is_a_detour_and_a_corridor_is_not():
     assert block.passage in block.passages
     assert not measure(Pose2D(0, 0, 0), corridor(3.0)).detour
     assert not measure(Pose2D(0, 0, 0), []).detour  # open
+
+
+def test_a_way_seen_only_end_on_decides_nothing_instead_of_blocking():
+    """A block near on the left hides the gap between it and the wall ahead: that gap runs
+    along the line of sight, so no beam looks into it, and there is no other way. It may be
+    the way through (1.5 m wide): the scan decides nothing, and the leader goes on until it
+    sees it. It used to be "blocked", a stop for good: a leader taking over among polygons
+    was held there for 25 s, beyond the world's 5 s that end the run (docs/decisions.md)."""
+    ahead = box(4.5, -5.0, 6.0, 2.5)
+    rep = measure(Pose2D(0, 0, 0), [box(1.5, 0.6, 3.0, 3.0), ahead])
+    assert rep.passages == () and len(rep.clusters) == 2  # the gap is out of sight
+    assert not rep.blocked and rep.undecided
+    assert rep.waypoint is None and rep.far_end is None
+    # The near block reaching to within a robot's width of the wall: one obstacle, no way.
+    rep = measure(Pose2D(0, 0, 0), [box(1.5, 0.6, 4.0, 3.0), ahead])
+    assert rep.blocked and not rep.undecided
