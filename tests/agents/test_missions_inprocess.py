@@ -14,6 +14,7 @@ import yaml
 
 from sim_world.report import RunRecorder
 from sim_world.scenario import load_scenario
+from swarm.strategy import BLOCKED
 from tests.support.inprocess import InProcessRun
 
 pytestmark = pytest.mark.timeout(300)
@@ -67,6 +68,19 @@ def test_a_large_team_forms_a_column_and_crosses_within_the_duration(tmp_path, n
     assert done, f"mission not completed by t = {run.sim.t:.0f} s"
     assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
     assert 2 in [m["sigma"] for m in rep["modes"]]  # it did turn into a column
+
+
+def test_a_leader_lost_among_polygons_is_succeeded_to_the_goal(tmp_path):
+    """polygons-route, the leader killed at 40 s beside the first polygons. Its successor
+    stood where the way between two polygons ran along its line of sight, with the room
+    beside closed by the body: no way in sight, so the scan was "blocked", a stop for good
+    (25 s here; the world ends a run blocked after 5 s). A way seen end-on now decides
+    nothing (swarm.perception, steps 8 and 10), and the leader goes on until it sees it."""
+    run, rep, done = _fly(str(SCENARIOS / "polygons-route.yaml"), {40.0: 1}, tmp_path)
+    assert done, f"mission not completed by t = {run.sim.t:.0f} s"
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert [(x["nrid"], x["epoch"]) for x in rep["leaders"]] == [(1, 1), (2, 2)]
+    assert BLOCKED not in [m["sigma"] for m in rep["modes"]]
 
 
 @pytest.mark.parametrize(("centre_y", "size"), [(0.0, 3.0), (0.5, 3.0), (0.0, 4.0)])
