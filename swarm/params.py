@@ -52,13 +52,12 @@ class LidarSpec:
         """
         full = self.fov_rad >= 2 * math.pi - 1e-9
         bearing_rad = math.pi - ((math.pi - bearing_rad) % (2 * math.pi))  # to (-pi, pi]
+        step = self.beam_step_rad
         if self.beams == 1:
             k = 0
         elif full:
-            step = self.beam_step_rad
             k = round(((bearing_rad + math.pi) % (2 * math.pi)) / step) % self.beams
         else:
-            step = self.beam_step_rad
             k = min(max(round((bearing_rad + self.fov_rad / 2) / step), 0), self.beams - 1)
         a = float(self.angles()[k])
         return k, abs((a - bearing_rad + math.pi) % (2 * math.pi) - math.pi)

@@ -137,7 +137,7 @@ class PassageReport:
     # otherwise
     undecided: bool = False  # whether a field hinges on small hits at the range's fringe
     detour: bool = False  # the bottleneck is the widest candidate (step 7), not a gap the
-    # path crosses: another candidate would do as well if as wide
+    # path crosses: another candidate in sight may be taken instead (agents.brain)
 
     @property
     def open(self) -> bool:
@@ -351,10 +351,9 @@ def measure_passage(
     # A gap seen end-on (out of sight) wide enough for a robot may be the way through: with
     # no other way, the scan decides nothing (the strategy holds its mode, and the leader goes
     # on until it sees the gap) instead of stopping for good where it cannot see it.
-    unseen_way = not any(p.width_m >= robot_width_m for p in candidates) and any(
-        neighbours[i].width_m >= robot_width_m for i in occluded_gap
-    )
-    blocked = on_path and not unseen_way and not any(p.width_m >= robot_width_m for p in candidates)
+    a_way = any(p.width_m >= robot_width_m for p in candidates)
+    unseen_way = not a_way and any(neighbours[i].width_m >= robot_width_m for i in occluded_gap)
+    blocked = on_path and not a_way and not unseen_way
 
     if not on_path:
         d_max, waypoint, bottleneck = math.inf, None, None
