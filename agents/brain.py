@@ -433,23 +433,39 @@ class RobotBrain:
             < WAYPOINT_REACHED_M
         ):
             route_index += 1
-        target = waypoints[route_index]
-        path_dir = math.atan2(target[1] - self.pose.y, target[0] - self.pose.x)
         # Teammates are not obstacles, where they are heard or else where they started: on
         # the first tick nobody has been heard, and robots abreast of the leader read as a
         # field of posts (sigma 3, held for seconds).
-        teammates = [xy for n, xy in whereabouts.items() if n != self.nrid]
-        report = measure_passage(
-            self.pose,
-            np.asarray(sensors.ranges, dtype=float),
-            m.robot.lidar,
-            heading_rad=path_dir,
-            look_ahead_m=m.robot.lidar.range_m,
-            robot_width_m=self.d_r,
-            formation_width_m=formation_width(nominal, self.d_r),
-            ignore_xy=np.array(teammates, dtype=float).reshape(-1, 2),
-            ignore_radius_m=m.robot.body_radius_m + 0.15,
-        )
+        teammates = np.array(
+            [xy for n, xy in whereabouts.items() if n != self.nrid], dtype=float
+        ).reshape(-1, 2)
+
+        def ahead(toward: tuple[float, float]) -> tuple[float, PassageReport]:
+            heading = math.atan2(toward[1] - self.pose.y, toward[0] - self.pose.x)
+            return heading, measure_passage(
+                self.pose,
+                np.asarray(sensors.ranges, dtype=float),
+                m.robot.lidar,
+                heading_rad=heading,
+                look_ahead_m=m.robot.lidar.range_m,
+                robot_width_m=self.d_r,
+                formation_width_m=formation_width(nominal, self.d_r),
+                ignore_xy=teammates,
+                ignore_radius_m=m.robot.body_radius_m + 0.15,
+            )
+
+        target = waypoints[route_index]
+        path_dir, report = ahead(target)
+        if report.blocked and route_index < len(waypoints) - 1:
+            # A waypoint in a bend lies past the bend's inner corner: once the leader is past
+            # that corner, the way on to the waypoint is closed by the outer wall (the opening
+            # is beside it, out of the window ahead), while the next leg is open. The
+            # waypoint is then as good as passed (a corridor turning by 90° or more was
+            # blocked there, a metre short of its waypoint).
+            next_dir, next_report = ahead(waypoints[route_index + 1])
+            if not next_report.blocked:
+                route_index += 1
+                target, path_dir, report = waypoints[route_index], next_dir, next_report
         before = self.mode.applied
         if report.undecided:
             # A scan that decides nothing (small hits at the range's fringe) flies the last

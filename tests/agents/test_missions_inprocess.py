@@ -126,3 +126,15 @@ def test_the_column_is_released_as_its_last_robot_leaves_the_narrow_passage():
     xs = run.sim.poses[:, 0]
     assert xs.max() <= c_end_x - d_r + 1e-9, "released before every robot had left C"
     assert xs.max() >= c_end_x - 2 * d_r, f"released late: every robot was far past C ({xs})"
+
+
+def test_a_corridor_that_turns_at_a_waypoint_is_followed_round_the_bend(tmp_path):
+    """A route waypoint in the middle of a bend lies past the bend's inner corner. Past that
+    corner, a metre short of the waypoint, the way on to it is closed by the outer wall and
+    the opening is beside the leader, not ahead: the scan said "blocked", for good. The next
+    leg's scan is open, so the waypoint now counts as passed (agents.brain, `_plan_lead`).
+    z-corridor turns right, then left; both bends have their waypoint at their centre."""
+    run, rep, done = _fly(str(SCENARIOS / "z-corridor.yaml"), {}, tmp_path)
+    assert done, f"mission not completed by t = {run.sim.t:.0f} s: {rep['outcome']}"
+    assert rep["collisions"] == {"robot_obstacle": 0, "robot_robot": 0}
+    assert not rep["blocked"]
