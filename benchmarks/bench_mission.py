@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from benchmarks._skeleton import skeleton_ticks  # noqa: E402
+from launcher.cpu_latency import cpu_latency_held  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
 from launcher.up import end_process, spawn, transport_args  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
@@ -159,7 +160,17 @@ def main() -> int:
         action="store_true",
         help="let the OS place the processes (default: swarm up's one CPU per process)",
     )
+    ap.add_argument(
+        "--no-cpu-latency",
+        action="store_true",
+        help="let idle CPUs sleep (default: swarm up's 0 µs CPU latency request, where allowed)",
+    )
     args = ap.parse_args()
+    with cpu_latency_held(not args.no_cpu_latency) as held:
+        return measure(args, held)
+
+
+def measure(args: argparse.Namespace, held: bool) -> int:
     sc = load_scenario(args.scenario)
     beams = sc.mission.robot.lidar.beams
     sensors = len(encode(SensorsMsg(1, 1, 0.1, 10, 10, np.zeros(beams, np.float32), 10, 10)))
@@ -180,6 +191,8 @@ def main() -> int:
     print(
         f"{len(cpus)} CPUs; processes "
         + ("pinned one CPU each, as swarm up does" if placed else "placed by the OS")
+        + "; idle CPUs "
+        + ("poll (a 0 µs CPU latency request, as swarm up holds)" if held else "may sleep")
         + ", in every measurement below"
     )
     print(

@@ -161,6 +161,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 viewer=args.viewer,
                 secure=args.secure,
                 pin=not args.no_pin,
+                cpu_latency=not args.no_cpu_latency,
                 extra_world_args=("--record-all-scans",) if args.record_all_scans else (),
             )
         )
@@ -240,6 +241,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="let the OS move the processes between CPUs (default: one CPU each when they "
         "outnumber the cores)",
+    )
+    up.add_argument(
+        "--no-cpu-latency",
+        action="store_true",
+        help="let idle CPUs sleep (default: ask the kernel, where allowed, to keep them "
+        "polling while the run lasts; a lockstep run is ~1.6x faster in a VM)",
     )
     up.set_defaults(func=cmd_up)
 

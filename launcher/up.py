@@ -28,6 +28,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from launcher.cpu_latency import cpu_latency_held
 from launcher.procs import (
     available_cpus,
     cpu_placement,
@@ -77,6 +78,7 @@ class UpConfig:
     viewer: bool = False  # open the rerun viewer live
     secure: bool = False  # TLS + mTLS + ACL through a local zenoh router (deploy/secure/)
     pin: bool = True  # pin each child to one CPU when they outnumber the cores (launcher.procs)
+    cpu_latency: bool = True  # hold a 0 µs CPU latency request while the run lasts
 
 
 @dataclass
@@ -127,7 +129,18 @@ def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
 
 
 def run_up(cfg: UpConfig) -> int:
+    """Run the scenario locally; the exit code of DESIGN.md §8."""
     console = Console(stderr=False)
+    with cpu_latency_held(cfg.cpu_latency) as held:
+        if held and not cfg.quiet:
+            console.print(
+                "[dim]idle CPUs poll while the run lasts (/dev/cpu_dma_latency; "
+                "--no-cpu-latency: they may sleep)[/dim]"
+            )
+        return _run_up(cfg, console)
+
+
+def _run_up(cfg: UpConfig, console: Console) -> int:
     sc = cfg.scenario
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = cfg.out or Path("runs") / f"{sc.name}-{stamp}"
