@@ -53,10 +53,11 @@ def test_disabled_touches_nothing(tmp_path: Path) -> None:
     not (DEVICE.exists() and os.access(DEVICE, os.R_OK | os.W_OK)),
     reason="needs write access to /dev/cpu_dma_latency (root on most systems)",
 )
-def test_the_kernel_polls_while_it_is_held_and_not_after() -> None:
-    before = _current()
-    with cpu_latency_held() as held:
-        assert held
-        assert _current() == 0
-    if before != 0:  # another process may hold a request of its own meanwhile
-        assert _current() == before
+def test_the_kernel_polls_while_it_is_held_and_not_after(session_cpu_latency) -> None:
+    with session_cpu_latency.released():  # the suite's own request (tests/conftest.py)
+        before = _current()
+        with cpu_latency_held() as held:
+            assert held
+            assert _current() == 0
+        if before != 0:  # another process may hold a request of its own meanwhile
+            assert _current() == before
