@@ -439,17 +439,19 @@ class RobotBrain:
         teammates = np.array(
             [xy for n, xy in whereabouts.items() if n != self.nrid], dtype=float
         ).reshape(-1, 2)
+        ranges = np.asarray(sensors.ranges, dtype=float)
+        width = formation_width(nominal, self.d_r)
 
         def ahead(toward: tuple[float, float]) -> tuple[float, PassageReport]:
             heading = math.atan2(toward[1] - self.pose.y, toward[0] - self.pose.x)
             return heading, measure_passage(
                 self.pose,
-                np.asarray(sensors.ranges, dtype=float),
+                ranges,
                 m.robot.lidar,
                 heading_rad=heading,
                 look_ahead_m=m.robot.lidar.range_m,
                 robot_width_m=self.d_r,
-                formation_width_m=formation_width(nominal, self.d_r),
+                formation_width_m=width,
                 ignore_xy=teammates,
                 ignore_radius_m=m.robot.body_radius_m + 0.15,
             )

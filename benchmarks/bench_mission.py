@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from benchmarks._skeleton import skeleton_ticks  # noqa: E402
-from launcher.cpu_latency import cpu_latency_held  # noqa: E402
+from launcher.cpu_latency import cpu_latency_held, idle_cpus  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
 from launcher.up import end_process, spawn, transport_args  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
@@ -192,7 +192,7 @@ def measure(args: argparse.Namespace, held: bool) -> int:
         f"{len(cpus)} CPUs; processes "
         + ("pinned one CPU each, as swarm up does" if placed else "placed by the OS")
         + "; idle CPUs "
-        + ("poll (a 0 µs CPU latency request, as swarm up holds)" if held else "may sleep")
+        + idle_cpus(held)
         + ", in every measurement below"
     )
     print(

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._procs import ProcSample, sample  # noqa: E402
-from launcher.cpu_latency import cpu_latency_held  # noqa: E402
+from launcher.cpu_latency import cpu_latency_held, idle_cpus  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
 from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
@@ -169,10 +169,9 @@ def main() -> int:
 def measure(args: argparse.Namespace, held: bool) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="swarm-scale-"))
     placed = "placed by the OS" if args.no_pin else "pinned one CPU each, as swarm up does"
-    idle = "poll (a 0 µs CPU latency request, as swarm up holds)" if held else "may sleep"
     print(
         f"realtime, dt 0.1 s, {args.seconds:.0f} s simulated per run; CPU in s over the run; "
-        f"{len(available_cpus())} CPUs, processes {placed}; idle CPUs {idle}"
+        f"{len(available_cpus())} CPUs, processes {placed}; idle CPUs {idle_cpus(held)}"
     )
     print(
         f"{'topology':>8} | {'N':>3} | {'ticks':>5} | {'missed':>6} | {'late cmds':>9} | "

@@ -51,3 +51,8 @@ def cpu_latency_held(
     finally:
         if fd is not None:
             os.close(fd)
+
+
+def idle_cpus(held: bool) -> str:
+    """What idle CPUs do, for a benchmark's header line."""
+    return "poll (a 0 µs CPU latency request, as swarm up holds)" if held else "may sleep"

@@ -33,12 +33,9 @@ def test_the_request_is_written_and_closed_with_the_block(tmp_path: Path) -> Non
 def test_no_device_or_no_right_is_no_request_and_no_error(tmp_path: Path) -> None:
     with cpu_latency_held(device=tmp_path / "missing") as held:
         assert not held
-    locked = tmp_path / "locked"
-    locked.write_bytes(b"")
-    locked.chmod(0o400)
-    if os.geteuid() != 0:  # root writes whatever the mode says
-        with cpu_latency_held(device=locked) as held:
-            assert not held
+    # Not writable, even for root (whom a file's mode would not stop): a directory.
+    with cpu_latency_held(device=tmp_path) as held:
+        assert not held
 
 
 def test_disabled_touches_nothing(tmp_path: Path) -> None:
