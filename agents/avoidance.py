@@ -35,6 +35,12 @@ class AvoidanceParams:
     omega_samples: int = 15
 
 
+def reach_m(p: AvoidanceParams) -> float:
+    """[m] how far from the robot an obstacle can matter to `avoid`: the farthest the body
+    gets within the horizon, plus the clearance it keeps."""
+    return p.v_max * p.horizon_s + p.body_radius_m + p.margin_m
+
+
 @functools.lru_cache(maxsize=16)
 def _rollout_times(horizon_s: float, steps: int) -> NDArray[np.float64]:
     t = np.linspace(horizon_s / steps, horizon_s, steps)[None, :]
@@ -104,7 +110,7 @@ def avoid(
     obstacles_robot: obstacle points (P, 2) in the robot frame (lidar hits, neighbours).
     """
     need = p.body_radius_m + p.margin_m
-    reach = p.v_max * p.horizon_s + need
+    reach = reach_m(p)
     pts = np.asarray(obstacles_robot, dtype=float).reshape(-1, 2)
     sq = np.einsum("pi,pi->p", pts, pts)
     near = sq < reach * reach

@@ -43,6 +43,9 @@ class FormationMatrix:
     distances: tuple[float, ...]  # l_d [m]
     bearings: tuple[float, ...]  # phi_d [rad], relative to the leader's heading
     _slots: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    # Of the slots, computed once: the leader's strategy asks for both every tick (eq. 31-32).
+    _min_gap: float = field(init=False, repr=False, compare=False)  # [m] inf below two
+    _spread: float = field(init=False, repr=False, compare=False)  # W_c [m]
 
     def __post_init__(self) -> None:
         n = len(self.nrids)
@@ -114,16 +117,17 @@ class FormationMatrix:
                 f"formation matrix column {bad}: nRID {self.nrids[bad]} is on a leader cycle "
                 "(the leader relation must be a tree rooted at the formation leader)"
             )
-        if n > 1:
-            a, b, gap = _closest_pair(slots)
-            if gap < SLOT_GAP_MIN_M:
-                # Two robots sent to one place: no shrink keeps them apart (eq. 31's s_min is
-                # d_r' over the smallest slot distance), and they would only push each other.
-                raise FormationError(
-                    f"formation matrix: nRIDs {self.nrids[a]} and {self.nrids[b]} share a slot, "
-                    f"[{slots[a, 0]:.3g}, {slots[a, 1]:.3g}] m from the root's"
-                )
+        a, b, gap = _closest_pair(slots)
+        if n > 1 and gap < SLOT_GAP_MIN_M:
+            # Two robots sent to one place: no shrink keeps them apart (eq. 31's s_min is
+            # d_r' over the smallest slot distance), and they would only push each other.
+            raise FormationError(
+                f"formation matrix: nRIDs {self.nrids[a]} and {self.nrids[b]} share a slot, "
+                f"[{slots[a, 0]:.3g}, {slots[a, 1]:.3g}] m from the root's"
+            )
         object.__setattr__(self, "_slots", slots)
+        object.__setattr__(self, "_min_gap", gap)
+        object.__setattr__(self, "_spread", float(slots[:, 1].max() - slots[:, 1].min()))
         slots.setflags(write=False)
 
     # -- construction ---------------------------------------------------------------------
@@ -261,8 +265,7 @@ def theoretical_width(width_m: float, safety_m: float) -> float:
 
 def lateral_spread(matrix: FormationMatrix) -> float:
     """W_c [m]: spread of the slots' lateral (y) offsets in the formation frame."""
-    y = matrix.slots()[:, 1]
-    return float(y.max() - y.min())
+    return matrix._spread
 
 
 def formation_width(matrix: FormationMatrix, robot_width_m: float) -> float:
@@ -283,7 +286,7 @@ def _closest_pair(slots: NDArray[np.float64]) -> tuple[int, int, float]:
 
 def min_slot_distance(matrix: FormationMatrix) -> float:
     """Smallest distance between two slots [m] (inf for a single robot)."""
-    return _closest_pair(matrix.slots())[2]
+    return matrix._min_gap
 
 
 def closest_slots(matrix: FormationMatrix) -> tuple[int, int, float]:

@@ -9,7 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.avoidance import AvoidanceParams, _one_arc, arc_rollout, avoid, clearance_along
+from agents.avoidance import (
+    AvoidanceParams,
+    _one_arc,
+    arc_rollout,
+    avoid,
+    clearance_along,
+    reach_m,
+)
 from swarm.kinematics import Twist
 
 PARAMS = AvoidanceParams(body_radius_m=0.2, margin_m=0.2, v_max=0.5, w_max=2.0)
@@ -53,6 +60,27 @@ def test_the_single_arc_of_the_fast_path_is_the_general_rollout(v, w, horizon, s
     positions `arc_rollout` gives for that twist, straight lines (w ~ 0) included."""
     general = arc_rollout(np.array([v]), np.array([w]), horizon, steps)
     np.testing.assert_array_equal(_one_arc(v, w, horizon, steps), general)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    cmd=st.tuples(st.floats(0.0, 0.5), st.floats(-2.0, 2.0)),
+    goal=st.one_of(st.none(), st.tuples(st.floats(-3, 3), st.floats(-3, 3))),
+    polar=st.lists(
+        st.tuples(st.floats(0.05, 4.0), st.floats(-math.pi, math.pi)), min_size=0, max_size=80
+    ),
+    escape=st.sampled_from([0.0, 1.0, -1.0]),
+)
+def test_hits_beyond_the_reach_never_change_the_twist(cmd, goal, polar, escape):
+    """The brain makes points only of the hits within `reach_m` (a hair more): the others
+    must be ones `avoid` would leave out itself, whatever the command, goal and escape."""
+    r, a = np.array(polar).reshape(-1, 2).T
+    pts = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    near = r < reach_m(PARAMS) * (1.0 + 1e-9)
+    g = None if goal is None else np.array(goal)
+    assert avoid(Twist(*cmd), g, pts[near], PARAMS, escape) == avoid(
+        Twist(*cmd), g, pts, PARAMS, escape
+    )
 
 
 def _wall_facing(side: float, gap_m: float) -> np.ndarray:

@@ -202,3 +202,18 @@ def test_unknown_shape_and_bad_spacing():
         library_shape("star", 3, 1.0)
     with pytest.raises(FormationError, match="spacing must be a positive"):
         library_shape("line", 3, 0.0)
+
+
+@given(random_trees(), st.floats(0.1, 3))
+def test_the_spread_and_smallest_gap_kept_with_a_matrix_are_those_of_its_slots(m, s):
+    """Both are computed once, when the matrix is made (the strategy asks every tick); they
+    must be what the slots say, for scaled and relabelled copies too."""
+    for mat in (m, m.scaled(s), m.relabelled({n: n + 100 for n in m.nrids})):
+        slots = mat.slots()
+        assert lateral_spread(mat) == float(slots[:, 1].max() - slots[:, 1].min())
+        gaps = [
+            math.dist(slots[i], slots[j])
+            for i in range(len(slots))
+            for j in range(i + 1, len(slots))
+        ]
+        assert min_slot_distance(mat) == pytest.approx(min(gaps, default=math.inf), rel=1e-12)
