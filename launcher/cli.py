@@ -334,9 +334,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
-    from launcher.procs import PlacementError, limit_malloc_arenas, pin_from_env
+    from launcher.procs import (
+        PlacementError,
+        keep_freed_memory,
+        limit_malloc_arenas,
+        pin_from_env,
+    )
 
     limit_malloc_arenas()  # before any other thread allocates
+    keep_freed_memory()
     try:
         pin_from_env()  # before any Zenoh thread exists (see launcher.procs)
     except PlacementError as err:

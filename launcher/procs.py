@@ -20,6 +20,7 @@ import signal
 import subprocess
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 TERM_GRACE_S = 5.0  # [s] after SIGTERM before SIGKILL
 CPUS_ENV = "SWARM_CPUS"  # comma list of CPU numbers the child pins itself to
@@ -29,6 +30,22 @@ BATCH_ENV = "SWARM_SCHED_BATCH"  # "1": the child runs under SCHED_BATCH; "helpe
 
 MALLOC_ARENAS = 2  # glibc malloc arenas a child may use (see limit_malloc_arenas)
 _M_ARENA_MAX = -8  # glibc's mallopt parameter number for it (malloc.h)
+_M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h) for keep_freed_memory
+_M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD_B = 16 << 20  # [bytes] blocks below this come from the heap, not a fresh mmap
+TRIM_THRESHOLD_B = 32 << 20  # [bytes] free memory at the heap's top kept, not given back
+
+
+def _mallopt() -> Any:
+    """glibc's mallopt, or None where the C library has none (macOS, musl)."""
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return None
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    return mallopt
 
 
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
@@ -39,14 +56,32 @@ def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
     (agents.robot.TickHandOff), and glibc gives each thread that allocates an arena of its
     own: a robot's peak RSS grew from 53-55 to 57-65 MB (paper-fig16, `bench_mission.py`),
     54-57 MB again with two arenas, at the same speed."""
-    import ctypes
-
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):  # not glibc (macOS, musl): nothing to cap
+    mallopt = _mallopt()
+    if mallopt is None:  # not glibc (macOS, musl): nothing to cap
         return False
-    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     return bool(mallopt(_M_ARENA_MAX, int(arenas)))
+
+
+def keep_freed_memory(
+    mmap_threshold_b: int = MMAP_THRESHOLD_B, trim_threshold_b: int = TRIM_THRESHOLD_B
+) -> bool:
+    """Keep the memory a tick frees for the next tick (glibc's mallopt M_MMAP_THRESHOLD and
+    M_TRIM_THRESHOLD); call it at start. Returns False where the C library has no mallopt.
+
+    A follower's avoidance rolls out 75 arcs against its scan's points: a few temporaries of a
+    few hundred kB, allocated and freed every tick. With glibc's default, adaptive thresholds
+    they were handed back to the kernel at each free and faulted in, zeroed, at the next
+    allocation: 224 page faults a round for four 256 kB arrays
+    (tests/integration/test_placement.py), ~18 a tick in each follower on paper-fig16, and
+    the rollouts' clearance took 263 µs where it takes 116 µs on memory kept (49 points).
+    What is kept is what a tick used at its peak, a few MB; blocks above the mmap threshold
+    still get their own mapping."""
+    mallopt = _mallopt()
+    if mallopt is None:
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold_b))) and bool(
+        mallopt(_M_TRIM_THRESHOLD, int(trim_threshold_b))
+    )
 
 
 class PlacementError(ValueError):

@@ -189,3 +189,45 @@ def test_the_malloc_arenas_are_capped_on_glibc() -> None:
     from launcher.procs import limit_malloc_arenas
 
     assert limit_malloc_arenas(2) is True  # mallopt found and the setting taken
+
+
+# Four temporaries of 256 kB made and freed a round, as a follower's avoidance makes them.
+_FAULTS_A_ROUND = r"""
+import resource, sys
+import numpy as np
+from launcher.procs import keep_freed_memory
+if sys.argv[1] == "keep":
+    assert keep_freed_memory()
+def round_():
+    a = np.ones(32768); b = a * 2.0; c = a + b; d = c - a
+    return float(d.sum())
+for _ in range(20):
+    round_()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(200):
+    round_()
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 200)
+"""
+
+
+@pytest.mark.skipif(
+    not (sys.platform.startswith("linux") and os.confstr("CS_GNU_LIBC_VERSION")),
+    reason="glibc's mallopt",
+)
+def test_memory_a_tick_frees_is_kept_for_the_next_without_page_faults() -> None:
+    """Every swarm process calls `keep_freed_memory` at start (launcher.cli): the same
+    allocations then fault no page in again, where glibc's defaults fault each one."""
+
+    def faults(mode: str) -> float:
+        out = subprocess.run(
+            [sys.executable, "-c", _FAULTS_A_ROUND, mode],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+            cwd=ROOT,
+        )
+        return float(out.stdout)
+
+    assert faults("default") > 50  # the control: without it, the pages come back every round
+    assert faults("keep") < 1
