@@ -16,11 +16,14 @@ peers and robots do not hear each other (measured with eclipse-zenoh 1.10.2).
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import random
 import re
 import socket
+import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -408,12 +411,39 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
+_KEEPS_STATE = threading.local()  # a thread state's own: set once it is kept
+_CAN_KEEP_STATE = sys.implementation.name == "cpython" and hasattr(ctypes, "pythonapi")
+
+
+def keep_thread_state() -> None:
+    """Keep the calling (Zenoh) thread's Python thread state after this callback returns.
+
+    zenoh-python enters Python from its threads through PyGILState_Ensure and leaves through
+    PyGILState_Release. A thread Python did not start has no thread state of its own, so each
+    callback made one, with a fresh frame stack (a new mapping: a page fault), and freed it on
+    return: per message 25-55 µs more CPU on this machine (a subscriber's callbacks at 2 kHz,
+    `docs/decisions.md`), on every command the world receives and every tick a robot runs.
+    One Ensure of our own, never released, keeps the count above zero: the thread's next
+    callbacks find their state. It lasts as long as the thread, a few dozen states per
+    process. `_KEEPS_STATE` lives in the thread state itself, so a thread that comes after
+    one that ended (and may reuse its id) is seen as new."""
+    if _CAN_KEEP_STATE and not getattr(_KEEPS_STATE, "kept", False):
+        ctypes.pythonapi.PyGILState_Ensure()
+        _KEEPS_STATE.kept = True
+
+
 def direct(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback:
     """A callback run on the Zenoh thread that received the message.
 
     zenoh-python's default hands every sample to a Python thread of its own first (one more
     wake-up and GIL hand-off per message). Our callbacks decode, check and enqueue, except a
     robot's sensors, whose callback runs the robot's whole tick (`agents.robot.TickHandOff`).
-    Never wait in one for another message: the link it came on is not read meanwhile.
+    Never wait in one for another message: the link it came on is not read meanwhile. The
+    thread keeps its Python thread state between callbacks (`keep_thread_state`).
     """
-    return zenoh.handlers.Callback(callback, indirect=False)
+
+    def on_sample(sample: Any) -> Any:
+        keep_thread_state()
+        return callback(sample)
+
+    return zenoh.handlers.Callback(on_sample, indirect=False)

@@ -29,6 +29,7 @@ from swarm.transport import (
     TransportConfigError,
     ZenohOptions,
     add_zenoh_arguments,
+    direct,
     ephemeral_port_range,
     free_tcp_port,
     local_connect_endpoint,
@@ -269,6 +270,40 @@ def test_put_reaches_subscriber_between_world_and_robot() -> None:
         )
         assert put_until(pub, b"hello", done)
         assert got.get(timeout=1) == b"hello"
+
+
+@pytest.mark.integration
+def test_a_zenoh_thread_keeps_its_python_thread_state_between_direct_callbacks() -> None:
+    """`direct` callbacks run on Zenoh's threads; each thread keeps its Python thread state
+    from one callback to the next (`keep_thread_state`) instead of making one per message.
+    A `threading.local` lives in that state: what one callback left there, the next on the
+    same thread finds."""
+    port = free_tcp_port()
+    mine = threading.local()
+    runs: list[tuple[int, bool]] = []  # (thread, whether its state was there already)
+    enough = threading.Event()
+
+    def on_sample(_sample: zenoh.Sample) -> None:
+        runs.append((threading.get_ident(), getattr(mine, "here", False)))
+        mine.here = True
+        if len(runs) >= 50:
+            enough.set()
+
+    with (
+        open_session(local_options(port, listen=True)) as world,
+        open_session(local_options(port, listen=False)) as robot,
+    ):
+        world.declare_subscriber("swarm/test/robot/1/cmd", direct(on_sample))
+        pub = robot.declare_publisher("swarm/test/robot/1/cmd")
+        assert put_until(pub, b"x", enough)
+    seen: set[int] = set()
+    again = []
+    for thread, kept in runs:
+        if thread in seen:
+            again.append(kept)
+        seen.add(thread)
+    assert again, f"no Zenoh thread ran two callbacks: {runs}"
+    assert all(again), f"a thread lost its state between callbacks: {runs}"
 
 
 @pytest.mark.integration
