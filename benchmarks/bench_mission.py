@@ -3,7 +3,9 @@
 Runs `paper-fig16` in lockstep (world + five robot processes on loopback, exactly what
 `swarm up` starts) and prints simulated seconds per wall second, the tick round trip (sensors
 published -> last command received, measured by the world) p50/p99/max, and CPU seconds and
-peak RSS per robot process. In the same run it measures a bare Zenoh ping-pong between two
+peak RSS per robot process, and the CPU each process uses per tick while the world ticks (its
+start-up left out: a code change is seen there even when this VM's speed drifts between
+runs). In the same run it measures a bare Zenoh ping-pong between two
 Python processes with the same payload sizes (a sensors message out, a command back) and prints
 our round trip as a ratio to that floor, and the swarm's whole message pattern with no work in
 it (`_skeleton.py`): the floor of a lockstep tick for this many robot processes here.
@@ -32,6 +34,7 @@ from launcher.cpu_latency import cpu_latency_held, idle_cpus  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
 from launcher.up import end_process, spawn, transport_args  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
+from sim_world.world import ResumeError, read_checkpoint  # noqa: E402
 from swarm.messages import (  # noqa: E402
     CmdMsg,
     PoseMsg,
@@ -88,10 +91,22 @@ def ping_pong(n: int, out_size: int, back_size: int) -> np.ndarray:
             sub.undeclare()
 
 
+def checkpoint_tick(out: Path) -> int | None:
+    """The tick of the world's newest whole checkpoint in `out`, None before the first."""
+    try:
+        return int(read_checkpoint(out)["sim"]["tick"])
+    except (ResumeError, OSError, KeyError, ValueError):
+        return None
+
+
 def run_mission(
     scenario: str, out: Path, pin: bool = True
-) -> tuple[dict, dict[str, ProcSample], float]:
-    """Run `scenario` as `swarm up` does (with its CPU placement unless `pin` is False)."""
+) -> tuple[dict, dict[str, ProcSample], float, dict[str, float]]:
+    """Run `scenario` as `swarm up` does (with its CPU placement unless `pin` is False).
+
+    Returns the report, each process's sample, the wall time [s], and each process's CPU per
+    tick [ms] while the world ticked: between the first and the last sampling that saw a
+    checkpoint, CPU over ticks."""
     sc = load_scenario(scenario)
     world_cpu, robot_cpus = cpu_placement(len(sc.mission.starts), available_cpus() if pin else ())
     port = free_tcp_port()
@@ -126,11 +141,17 @@ def run_mission(
             batch=cpu is not None,
         )
     stats = {name: ProcSample() for name in procs}
+    first: tuple[int, dict[str, float]] | None = None  # (tick, CPU s of each) when ticking
+    last = first
     t0 = time.monotonic()
     try:
         while procs["world"].poll() is None:
             for name, p in procs.items():
                 sample(p.pid, stats[name])
+            tick = checkpoint_tick(out)
+            if tick is not None:
+                last = (tick, {name: st.cpu_s for name, st in stats.items()})
+                first = first or last
             time.sleep(0.2)  # sampling period of /proc, not synchronisation
             if time.monotonic() - t0 > 900:
                 raise RuntimeError("mission did not end within 900 s")
@@ -138,7 +159,11 @@ def run_mission(
     finally:
         for p in procs.values():
             end_process(p)
-    return json.loads((out / "report.json").read_text()), stats, wall
+    per_tick: dict[str, float] = {}
+    if first is not None and last is not None and last[0] > first[0]:
+        ticks = last[0] - first[0]
+        per_tick = {n: 1e3 * (last[1][n] - first[1][n]) / ticks for n in procs}
+    return json.loads((out / "report.json").read_text()), stats, wall, per_tick
 
 
 def recording_tail_s(out: Path) -> float | None:
@@ -178,7 +203,7 @@ def measure(args: argparse.Namespace, held: bool) -> int:
     pose = len(encode(PoseMsg(1, 1, 0.1, 1.0, 1.0, 0.1, 0.5, 0.1, "follower", 1, 1, 0.01)))
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        report, stats, wall = run_mission(args.scenario, out, pin=not args.no_pin)
+        report, stats, wall, cpu_per_tick = run_mission(args.scenario, out, pin=not args.no_pin)
         tail_s = recording_tail_s(out)
     floor = ping_pong(args.pings, sensors, cmd)
     n_robots = len(sc.mission.starts)
@@ -227,10 +252,25 @@ def measure(args: argparse.Namespace, held: bool) -> int:
     print(
         f"mission wall per tick {per_tick:.2f} ms = {per_tick / (tick_s * 1e3):.1f}x the skeleton's"
     )
-    print(f"{'process':>8} | {'CPU s':>6} | {'CPU % of wall':>13} | {'peak RSS MB':>11}")
+    print(
+        f"{'process':>8} | {'CPU s':>6} | {'CPU % of wall':>13} | {'CPU ms a tick':>13} "
+        f"| {'peak RSS MB':>11}"
+    )
     for name, st in stats.items():
+        ms = cpu_per_tick.get(name)
         print(
-            f"{name:>8} | {st.cpu_s:6.1f} | {100 * st.cpu_s / wall:13.1f} | {st.peak_rss_mb:11.1f}"
+            f"{name:>8} | {st.cpu_s:6.1f} | {100 * st.cpu_s / wall:13.1f} | "
+            + (f"{ms:13.2f}" if ms is not None else f"{'-':>13}")
+            + f" | {st.peak_rss_mb:11.1f}"
+        )
+    if cpu_per_tick:
+        total = sum(cpu_per_tick.values())
+        n_cpus = max(len(cpus), 1)
+        best = total / n_cpus  # [ms] a tick with every CPU busy all the time
+        print(
+            f"all processes: {total:.2f} ms of CPU a tick while ticking (the start-up left "
+            f"out); on {n_cpus} CPUs no tick takes less than {best:.2f} ms "
+            f"({sc.mission.dt_s * 1e3 / best:.0f}x real time at best)"
         )
     return 0
 
