@@ -53,8 +53,9 @@ def test_disabled_touches_nothing(tmp_path: Path) -> None:
 def test_the_kernel_polls_while_it_is_held_and_not_after(session_cpu_latency) -> None:
     with session_cpu_latency.released():  # the suite's own request (tests/conftest.py)
         before = _current()
+        if before == 0:  # another process holds a 0 µs request: ours would change nothing
+            pytest.skip("another process holds a 0 µs CPU latency request")
         with cpu_latency_held() as held:
             assert held
             assert _current() == 0
-        if before != 0:  # another process may hold a request of its own meanwhile
-            assert _current() == before
+        assert _current() == before
