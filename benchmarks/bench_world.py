@@ -134,8 +134,11 @@ def best_rate(step: Callable[[int], object], steps: int, blocks: int = 3) -> flo
 
 
 # ------------------------------------------------------------------- ours
-def bench_ours(scene: dict[str, Any], poses: np.ndarray, wheels: np.ndarray, steps: int) -> float:
-    """Steps per second of WorldSim.step."""
+def bench_ours(
+    scene: dict[str, Any], poses: np.ndarray, wheels: np.ndarray, steps: int, compiled: bool
+) -> float:
+    """Steps per second of WorldSim.step; `compiled`: the lidar's narrow phase in C, else the
+    numpy one (the fallback where the install found no C compiler)."""
     import shapely
 
     from sim_world.physics import WorldSim
@@ -152,6 +155,7 @@ def bench_ours(scene: dict[str, Any], poses: np.ndarray, wheels: np.ndarray, ste
         DT_S,
         np.random.default_rng(0),
     )
+    sim.scene.compiled = compiled
     for _ in range(3):  # warm-up (grid build, caches)
         sim.set_all_wheels(wheels[0])
         sim.step()
@@ -327,14 +331,20 @@ def main(argv: list[str] | None = None) -> int:
         f"({len(scene['polygons']) - 4} rects, {len(scene['circles'])} circles); "
         f"{BEAMS} beams, {RANGE_M} m range, dt {DT_S} s; one thread"
     )
-    rows = []
+    from sim_world.lidar import _KERNEL
+
+    kernel = _KERNEL is not None
+    print(f"lidar narrow phase: {'compiled (sim_world._lidar_kernel)' if kernel else 'numpy'}")
+    rows, numpy_rows = [], []
     for n in args.sizes:
         poses = place_robots(scene, n, args.seed + n)
         irsim_steps = args.irsim_steps or args.steps
         wheels = wheel_schedule(n, max(args.steps, irsim_steps) + 3, args.seed + 1000 + n)
-        ours = bench_ours(scene, poses, wheels, args.steps)
+        ours = bench_ours(scene, poses, wheels, args.steps, compiled=kernel)
+        plain = bench_ours(scene, poses, wheels, args.steps, compiled=False) if kernel else ours
         theirs = None if py is None else bench_irsim(py, scene, poses, wheels, irsim_steps)
         rows.append((n, ours, theirs))
+        numpy_rows.append((n, plain))
 
     version = next((t["version"] for _, _, t in rows if t), None)
     print(f"IR-SIM {version}" if version else "IR-SIM: not run")
@@ -350,6 +360,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             line += f"{'-':>14} | {'-':>20} | {'-':>7}"
         print(line)
+    if kernel:
+        print("the same steps with the numpy narrow phase (the fallback without a C compiler):")
+        for (n, ours, _), (_, plain) in zip(rows, numpy_rows, strict=True):
+            print(f"  N={n:>4}: {plain:8.1f} steps/s; compiled {ours / plain:.1f}x faster")
     for n, _, theirs in rows:
         if theirs:
             poses = place_robots(scene, n, args.seed + n)

@@ -10,12 +10,19 @@ exact distance and, for polygon edges, keeps only the edges that face it (a ray 
 a closed boundary enters through a front-facing edge first). Then, rather than testing every
 beam against every candidate, each (caster, primitive) pair is tested only on the beams
 inside the angular interval the primitive subtends from the caster, so the work grows with
-what is near and visible, not with beams x candidates. All of it is numpy over flat arrays;
-there is no per-ray or per-robot Python loop.
+what is near and visible, not with beams x candidates.
+
+That narrow phase runs in C (sim_world/_lidar_kernel.c, one call per tick for every lidar)
+where the install could compile it, and in numpy over flat arrays otherwise, with no per-ray
+or per-robot Python loop; both give the same ranges bit for bit (tests/unit/test_lidar.py).
+Numpy pays a few microseconds of fixed cost per call whatever the array's size, and a tick's
+cast is ~150 calls on arrays of a few hundred entries: in C the world's step is ~3x faster
+(`benchmarks/bench_world.py`).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -26,7 +33,12 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry.polygon import orient
 
-from swarm.params import LidarSpec
+from swarm.params import LidarSpec, beam_unit_vectors
+
+try:  # the narrow phase compiled (sim_world/_lidar_kernel.c), when the install could build it
+    from sim_world import _lidar_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
+except ImportError:  # no C compiler at install time: the numpy narrow phase, same ranges
+    _KERNEL = None
 
 TWO_PI = 2.0 * math.pi
 _U_EPS = 1e-12  # a ray through a vertex hits the edge (no gap between adjacent edges)
@@ -100,6 +112,14 @@ def _build_grid(
     table = np.full((nx * ny + 1, max(int(per_cell.max()), 1)), -1, dtype=np.int32)
     table[cell, rank] = prim
     return _Grid(origin, (nx, ny), table)
+
+
+@functools.lru_cache(maxsize=32)
+def _unit_rows(beams: int, fov_rad: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """cos and sin of the beam angles, each contiguous (the kernel's layout), read-only."""
+    rows = np.ascontiguousarray(beam_unit_vectors(beams, fov_rad).T)
+    rows.setflags(write=False)
+    return rows[0], rows[1]
 
 
 def _grid_candidates(grid: _Grid, points_xy: NDArray[np.float64], cell_m: float) -> NDArray:
@@ -177,10 +197,15 @@ class LidarScene:
         polygons: Sequence[shapely.Polygon],
         circles: Sequence[tuple[float, float, float]],
         cell_m: float = 2.0,
+        compiled: bool | None = None,
     ) -> None:
         if not (math.isfinite(cell_m) and cell_m > 0.0):
             raise ValueError(f"cell_m: expected a positive number [m], got {cell_m!r}")
+        if compiled and _KERNEL is None:
+            raise ValueError("compiled: sim_world._lidar_kernel was not built by this install")
         self.cell_m = float(cell_m)
+        # The narrow phase in C (`compiled_kernel`) unless told otherwise; the same ranges.
+        self.compiled = _KERNEL is not None if compiled is None else bool(compiled)
         self.segments = _segments_of(polygons)  # (S, 4) x0, y0, x1, y1
         self.circles = _circles_of(circles)  # (C, 3) cx, cy, r
         self._union = robust_union(list(polygons)) if len(polygons) else None
@@ -259,8 +284,8 @@ class LidarScene:
         inside (or on) an obstacle. Only those origins get the exact inside test, so a superset
         changes the work, never the ranges.
         """
-        o = np.asarray(origins, dtype=float).reshape(-1, 2)
-        h = np.asarray(headings, dtype=float).reshape(-1)
+        o = np.ascontiguousarray(np.asarray(origins, dtype=float).reshape(-1, 2))
+        h = np.ascontiguousarray(np.asarray(headings, dtype=float).reshape(-1))
         n_cast, beams, range_m = len(o), int(spec.beams), float(spec.range_m)
         if len(h) != n_cast:
             raise ValueError(f"headings: expected shape ({n_cast},), got {h.shape}")
@@ -270,13 +295,8 @@ class LidarScene:
         angles = spec.angles()
         a0 = float(angles[0])
         step = float(angles[1] - angles[0]) if beams > 1 else TWO_PI
-        unit = spec.unit_vectors()  # cos, sin of the angles, computed once per spec
-        ca, sa = unit[:, 0], unit[:, 1]
-        ch, sh = np.cos(h)[:, None], np.sin(h)[:, None]
-        dir_x = (ch * ca - sh * sa).reshape(-1)  # (N * B,) world-frame beam directions
-        dir_y = (sh * ca + ch * sa).reshape(-1)
         seg_grid, circ_grid = self._grids_for(range_m)
-
+        inside = np.zeros(n_cast, dtype=bool)
         if len(self.segments):
             if maybe_inside is None:
                 inside = self.inside(o)
@@ -284,11 +304,66 @@ class LidarScene:
                 # The hint narrows the exact test, it does not replace it: an origin a hair
                 # outside a surface, hinted inside, would read edges facing away from it.
                 hint = np.asarray(maybe_inside, dtype=bool).reshape(n_cast)
-                inside = np.zeros(n_cast, dtype=bool)
                 if hint.any():
                     inside[hint] = self.inside(o[hint])
-            self._cast_segments(o, h, seg_grid, range_m, a0, step, beams, dir_x, dir_y, out, inside)
+        bxy = np.ascontiguousarray(np.asarray(bodies_xy, dtype=float).reshape(-1, 2))
+        br = np.asarray(bodies_r, dtype=float)
+        br = np.full(len(bxy), float(br)) if br.ndim == 0 else br.reshape(len(bxy))
+        me = np.asarray(self_index, dtype=np.int64).reshape(-1)
+        if len(bxy) and len(me) != n_cast:
+            raise ValueError(f"self_index: expected shape ({n_cast},), got {me.shape}")
+        cos_h, sin_h = np.cos(h), np.sin(h)
+        if self.compiled:
+            cos_a, sin_a = _unit_rows(spec.beams, spec.fov_rad)
+            if not len(bxy):
+                me = np.full(n_cast, -1, dtype=np.int64)
+            (sgx, sgy), (snx, sny) = seg_grid.origin_xy.tolist(), seg_grid.shape
+            (cgx, cgy), (cnx, cny) = circ_grid.origin_xy.tolist(), circ_grid.shape
+            _KERNEL.cast(  # type: ignore[union-attr]
+                out, o, h, cos_h, sin_h, cos_a, sin_a, inside, self.segments, seg_grid.table,
+                self.circles, circ_grid.table, bxy, np.ascontiguousarray(br),
+                np.ascontiguousarray(me), n_cast, beams, range_m, a0, step, _U_EPS,
+                _BEAM_PAD, self.cell_m, sgx, sgy, snx, sny, seg_grid.table.shape[1], cgx,
+                cgy, cnx, cny, circ_grid.table.shape[1],
+            )  # fmt: skip
+        else:
+            self._cast_numpy(
+                o, h, cos_h, sin_h, spec, a0, step, seg_grid, circ_grid, inside, bxy, br, me, out
+            )
+        ranges = out.reshape(n_cast, beams)
+        if rng is not None and spec.noise_m > 0.0:
+            hit = ranges < range_m
+            ranges[hit] += rng.normal(0.0, spec.noise_m, size=int(hit.sum()))
+            np.maximum(ranges, 0.0, out=ranges)
+            np.minimum(ranges, range_m, out=ranges)
+        return ranges
 
+    def _cast_numpy(
+        self,
+        o: NDArray[np.float64],
+        h: NDArray[np.float64],
+        cos_h: NDArray[np.float64],
+        sin_h: NDArray[np.float64],
+        spec: LidarSpec,
+        a0: float,
+        step: float,
+        seg_grid: _Grid,
+        circ_grid: _Grid,
+        inside: NDArray[np.bool_],
+        bxy: NDArray[np.float64],
+        br: NDArray[np.float64],
+        me: NDArray[np.int64],
+        out: NDArray[np.float64],
+    ) -> None:
+        """The narrow phase in numpy, where the kernel is not built: every hit into `out`."""
+        beams, range_m = int(spec.beams), float(spec.range_m)
+        unit = spec.unit_vectors()  # cos, sin of the angles, computed once per spec
+        ca, sa = unit[:, 0], unit[:, 1]
+        ch, sh = cos_h[:, None], sin_h[:, None]
+        dir_x = (ch * ca - sh * sa).reshape(-1)  # (N * B,) world-frame beam directions
+        dir_y = (sh * ca + ch * sa).reshape(-1)
+        if len(self.segments):
+            self._cast_segments(o, h, seg_grid, range_m, a0, step, beams, dir_x, dir_y, out, inside)
         # static circles and robot bodies share the disc kernel
         disc_n, disc_c = [], []
         if len(self.circles):
@@ -298,13 +373,7 @@ class LidarScene:
             rows, cols = np.nonzero((cand >= 0) & (dist <= range_m))
             disc_n.append(rows)
             disc_c.append(c[rows, cols])
-        bxy = np.asarray(bodies_xy, dtype=float).reshape(-1, 2)
         if len(bxy):
-            br = np.asarray(bodies_r, dtype=float)
-            br = np.full(len(bxy), float(br)) if br.ndim == 0 else br.reshape(len(bxy))
-            me = np.asarray(self_index, dtype=np.int64).reshape(-1)
-            if len(me) != n_cast:
-                raise ValueError(f"self_index: expected shape ({n_cast},), got {me.shape}")
             dist = np.hypot(bxy[None, :, 0] - o[:, None, 0], bxy[None, :, 1] - o[:, None, 1])
             near = (dist - br[None, :] <= range_m) & (np.arange(len(bxy))[None, :] != me[:, None])
             rows, cols = np.nonzero(near)
@@ -323,14 +392,6 @@ class LidarScene:
                 dir_y,
                 out,
             )
-
-        ranges = out.reshape(n_cast, beams)
-        if rng is not None and spec.noise_m > 0.0:
-            hit = ranges < range_m
-            ranges[hit] += rng.normal(0.0, spec.noise_m, size=int(hit.sum()))
-            np.maximum(ranges, 0.0, out=ranges)
-            np.minimum(ranges, range_m, out=ranges)
-        return ranges
 
     def _cast_segments(
         self,

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import shutil
+import sysconfig
 
 import numpy as np
 import pytest
@@ -244,8 +246,9 @@ def test_many_casters_match_one_by_one_and_chunking_changes_nothing(monkeypatch)
     spec = LidarSpec(beams=180, range_m=6.0)
     me = np.arange(len(origins))
     together = scene.cast(origins, headings, spec, origins, 0.2, me, None)
-    monkeypatch.setattr(lidar_mod, "_TRIPLES_PER_CHUNK", 997)
-    chunked = scene.cast(origins, headings, spec, origins, 0.2, me, None)
+    numpy_scene = LidarScene(polys, circles, cell_m=1.0, compiled=False)
+    monkeypatch.setattr(lidar_mod, "_TRIPLES_PER_CHUNK", 997)  # the numpy narrow phase's
+    chunked = numpy_scene.cast(origins, headings, spec, origins, 0.2, me, None)
     np.testing.assert_array_equal(together, chunked)
     for i in range(0, len(origins), 7):
         bodies = (np.delete(origins, i, axis=0), 0.2)
@@ -298,3 +301,79 @@ def test_signed_distance_is_negative_inside():
     scene = LidarScene([box(0, 0, 2, 2)], [(5.0, 0.0, 1.0)])
     d = scene.signed_distance_m([[1.0, 1.0], [3.0, 1.0], [5.0, 0.0], [7.0, 0.0]])
     np.testing.assert_allclose(d, [-1.0, 1.0, -1.0, 1.0], atol=1e-12)
+
+
+# -- the compiled narrow phase (sim_world/_lidar_kernel.c) ---------------------------------------
+
+needs_kernel = pytest.mark.skipif(
+    lidar_mod._KERNEL is None, reason="sim_world._lidar_kernel not built (no C compiler)"
+)
+
+
+def test_the_kernel_is_built_where_a_compiler_is():
+    """The build is optional (setup.py): where a C compiler exists it must have happened, or
+    the world silently casts at numpy's speed."""
+    if shutil.which(sysconfig.get_config_var("CC").split()[0]) is None:
+        pytest.skip("no C compiler here: the numpy narrow phase is the one in use")
+    assert lidar_mod._KERNEL is not None
+    assert LidarScene([], []).compiled
+
+
+@needs_kernel
+@settings(max_examples=200, deadline=None)
+@given(
+    rects=st.lists(rect, max_size=4),
+    walls=st.lists(wall, max_size=3),
+    circles=st.lists(circle, max_size=3),
+    origins=st.lists(st.tuples(coord, coord), min_size=1, max_size=5),
+    headings=st.lists(angle, min_size=5, max_size=5),
+    beams=st.integers(1, 400),
+    fov=st.sampled_from([2 * math.pi, math.radians(270), math.radians(90), 0.01]),
+    range_m=st.floats(0.5, 12.0),
+    radius=st.floats(0.05, 1.0),
+    noise=st.sampled_from([0.0, 0.02]),
+    cell_m=st.floats(0.5, 3.0),
+)
+def test_the_kernel_gives_the_numpy_ranges_bit_for_bit(
+    rects, walls, circles, origins, headings, beams, fov, range_m, radius, noise, cell_m
+):
+    """Every range the same double as the numpy narrow phase's, origins inside obstacles, other
+    robots' bodies, partial fans, one beam and the noise included. Not for a lidar on an
+    obstacle's very surface, where the two culls' last-bit differences may let a beam pointing
+    away read 0 in one of them (sim_world/_lidar_kernel.c)."""
+    polygons = rects + walls
+    spec = LidarSpec(beams=beams, range_m=range_m, fov_rad=fov, noise_m=noise)
+    o = np.array(origins, dtype=float)
+    bodies = [(x, y, radius) for x, y in origins]
+    for x, y in o:  # off every surface, obstacles' and the other robots' bodies'
+        assume(abs(LidarScene(polygons, circles).signed_distance_m([(x, y)])[0]) > 1e-6)
+        assume(all(abs(math.dist((x, y), b[:2]) - radius) > 1e-6 for b in bodies))
+    h = np.array(headings[: len(o)])
+    me = np.arange(len(o))
+    got = {}
+    for compiled in (False, True):
+        scene = LidarScene(polygons, circles, cell_m=cell_m, compiled=compiled)
+        got[compiled] = scene.cast(o, h, spec, o, radius, me, np.random.default_rng(5))
+    np.testing.assert_array_equal(got[True], got[False])
+
+
+@needs_kernel
+def test_the_kernel_rejects_buffers_of_the_wrong_size():
+    """A size mismatch is a ValueError naming the argument, never a read past an array."""
+    scene = LidarScene([box(0, 0, 1, 1)], [(3.0, 0.0, 0.5)])
+    grid = scene._grids_for(8.0)[0]
+    out = np.full(2 * 10, 8.0)
+    args = [out, np.zeros(4), np.zeros(2), np.ones(2), np.zeros(2), np.ones(10), np.zeros(10)]
+    args += [np.zeros(1, dtype=bool), scene.segments, grid.table, scene.circles]
+    args += [scene._grids_for(8.0)[1].table, np.zeros((0, 2)), np.zeros(0), np.zeros(2, np.int64)]
+    with pytest.raises(ValueError, match="inside"):
+        lidar_mod._KERNEL.cast(
+            *args, 2, 10, 8.0, 0.0, 0.6, 1e-12, 2, 2.0, 0.0, 0.0, 1, 1, 1, 0.0, 0.0, 1, 1, 1
+        )
+
+
+def test_asking_for_the_kernel_where_it_is_not_built_is_an_error(monkeypatch):
+    monkeypatch.setattr(lidar_mod, "_KERNEL", None)
+    with pytest.raises(ValueError, match="not built"):
+        LidarScene([], [], compiled=True)
+    assert not LidarScene([], []).compiled
