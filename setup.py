@@ -1,19 +1,28 @@
-"""The one compiled part: the lidar's narrow phase (sim_world/_lidar_kernel.c).
+"""The compiled parts: the lidar's narrow phase (sim_world/_lidar_kernel.c) and the
+avoidance's clearance (agents/_avoidance_kernel.c).
 
-Optional: where no C compiler is found the install goes on without it and the world casts
-with numpy, to the same ranges (docs/decisions.md, "The lidar's narrow phase in C").
+Optional: where no C compiler is found the install goes on without them and the same code
+runs in numpy, to the same results (docs/decisions.md, "The lidar's narrow phase in C").
 """
 
 from setuptools import Extension, setup
+
+# No fused multiply-adds: every result bit for bit the numpy code's.
+FLAGS = ["-O2", "-ffp-contract=off"]
 
 setup(
     ext_modules=[
         Extension(
             "sim_world._lidar_kernel",
             sources=["sim_world/_lidar_kernel.c"],
-            # No fused multiply-adds: every range bit for bit the numpy code's.
-            extra_compile_args=["-O2", "-ffp-contract=off"],
+            extra_compile_args=FLAGS,
             optional=True,
-        )
+        ),
+        Extension(
+            "agents._avoidance_kernel",
+            sources=["agents/_avoidance_kernel.c"],
+            extra_compile_args=FLAGS,
+            optional=True,
+        ),
     ]
 )

@@ -16,6 +16,11 @@ from numpy.typing import NDArray
 
 from swarm.kinematics import Twist
 
+try:  # the clearance compiled (agents/_avoidance_kernel.c), when the install could build it
+    from agents import _avoidance_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
+except ImportError:  # no C compiler at install time: numpy, the same doubles
+    _KERNEL = None
+
 _V_FRACTIONS = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
 ESCAPE_RATE = 0.5  # fraction of w_max for a committed turn in place out of a wedge
 HARD_MARGIN_M = 0.05  # [m] never plan closer than this to an obstacle's surface
@@ -77,20 +82,27 @@ def _one_arc(v: float, w: float, horizon_s: float, steps: int) -> NDArray[np.flo
     return out
 
 
-def clearance_along(
-    paths: NDArray, points: NDArray, points_sq: NDArray | None = None
-) -> NDArray[np.float64]:
-    """Smallest distance from each rolled-out path (K, T, 2) to any obstacle point (P, 2);
-    `points_sq` is |p|² of each point, when the caller has it already."""
+def clearance_along(paths: NDArray, points: NDArray, compiled: bool = True) -> NDArray[np.float64]:
+    """Smallest distance from each rolled-out path (K, T, 2) to any obstacle point (P, 2).
+
+    In C (agents/_avoidance_kernel.c) where the install built it and `compiled`, else numpy:
+    the same doubles, from dx² + dy² of the differences either way."""
+    k = paths.shape[0]
     if len(points) == 0:
-        return np.full(paths.shape[0], np.inf)
+        return np.full(k, np.inf)
+    if compiled and _KERNEL is not None:
+        out = np.empty(k)
+        q = np.ascontiguousarray(paths, dtype=float)
+        p = np.ascontiguousarray(points, dtype=float)
+        _KERNEL.clearance_along(out, q, p, k, q.shape[1])
+        return out
     q = paths.reshape(-1, 2)
-    if points_sq is None:
-        points_sq = np.einsum("pi,pi->p", points, points)
-    # |q - p|^2 = |q|^2 + |p|^2 - 2 q.p: one matrix product instead of a (K, T, P, 2) array
-    d2 = np.einsum("ki,ki->k", q, q)[:, None] + points_sq[None, :]
-    d2 -= 2.0 * (q @ points.T)
-    return np.sqrt(np.maximum(d2.reshape(paths.shape[0], -1).min(axis=1), 0.0))
+    dx = q[:, 0, None] - points[None, :, 0]
+    dy = q[:, 1, None] - points[None, :, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx.reshape(k, -1).min(axis=1))
 
 
 def avoid(
@@ -120,13 +132,13 @@ def avoid(
     nominal = _one_arc(float(cmd.v), float(cmd.omega), p.horizon_s, p.steps)
     # The command is taken as it is only with some room to spare: a command that grazes the
     # limit would flip-flop with the detour chosen next tick (a livelock beside a neighbour).
-    if clearance_along(nominal, pts, sq)[0] >= need + ACCEPT_MARGIN_M:
+    if clearance_along(nominal, pts)[0] >= need + ACCEPT_MARGIN_M:
         return cmd, False
     now_clear = float(np.sqrt(sq.min()))
     vs = np.repeat(_V_FRACTIONS * max(cmd.v, 0.3 * p.v_max), p.omega_samples)
     ws = np.tile(np.linspace(-p.w_max, p.w_max, p.omega_samples), len(_V_FRACTIONS))
     paths = arc_rollout(vs, ws, p.horizon_s, p.steps)
-    clear = clearance_along(paths, pts, sq)
+    clear = clearance_along(paths, pts)
     # Already closer than `need` (squeezed): accept a candidate that gets at most a little
     # closer (sliding along the obstacle), never below a hard floor beside the body.
     floor = p.body_radius_m + HARD_MARGIN_M

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+import shutil
+import sysconfig
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import agents.avoidance as avoidance_mod
 from agents.avoidance import (
     AvoidanceParams,
     _one_arc,
@@ -31,10 +34,49 @@ def test_clearance_along_is_the_smallest_point_to_path_distance(twists, points):
     v, w = np.array(twists).T
     paths = arc_rollout(v, w, 1.5, 8)
     pts = np.array(points).reshape(-1, 2)
-    got = clearance_along(paths, pts)
-    for k in range(len(v)):
-        want = min((math.dist(q, p) for q in paths[k] for p in pts), default=math.inf)
-        assert got[k] == pytest.approx(want, abs=1e-6)
+    for compiled in (True, False):
+        got = clearance_along(paths, pts, compiled=compiled)
+        for k in range(len(v)):
+            want = min((math.dist(q, p) for q in paths[k] for p in pts), default=math.inf)
+            assert got[k] == pytest.approx(want, abs=1e-6)
+
+
+needs_kernel = pytest.mark.skipif(
+    avoidance_mod._KERNEL is None, reason="agents._avoidance_kernel not built (no C compiler)"
+)
+
+
+def test_the_clearance_kernel_is_built_where_a_compiler_is():
+    """The build is optional (setup.py): where a C compiler exists it must have happened."""
+    if shutil.which(sysconfig.get_config_var("CC").split()[0]) is None:
+        pytest.skip("no C compiler here: the numpy clearance is the one in use")
+    assert avoidance_mod._KERNEL is not None
+
+
+@needs_kernel
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(-1.0, 1.0), st.floats(-3, 3)), min_size=1, max_size=80),
+    st.integers(1, 12),
+    st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=1, max_size=200),
+)
+def test_the_clearance_kernel_gives_the_numpy_doubles_bit_for_bit(twists, steps, points):
+    v, w = np.array(twists).T
+    paths = arc_rollout(v, w, 1.5, steps)
+    pts = np.array(points)
+    np.testing.assert_array_equal(
+        clearance_along(paths, pts), clearance_along(paths, pts, compiled=False)
+    )
+
+
+@needs_kernel
+def test_the_clearance_kernel_rejects_buffers_of_the_wrong_size():
+    """A size mismatch is a ValueError, never a read past an array."""
+    paths, pts = np.zeros((3, 8, 2)), np.zeros((5, 2))
+    with pytest.raises(ValueError, match="3 paths of 8 steps"):
+        avoidance_mod._KERNEL.clearance_along(np.empty(2), paths, pts, 3, 8)
+    with pytest.raises(ValueError, match="points 24 bytes"):
+        avoidance_mod._KERNEL.clearance_along(np.empty(3), paths, np.zeros(3), 3, 8)
 
 
 def test_avoid_keeps_a_clear_command_and_turns_away_from_a_wall_ahead():
