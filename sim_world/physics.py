@@ -8,6 +8,7 @@ actually executed; every robot then gets a lidar scan from its new pose.
 
 from __future__ import annotations
 
+import base64
 import functools
 import math
 from collections.abc import Sequence
@@ -332,21 +333,24 @@ class WorldSim:
         }
 
     # ---------------------------------------------------------------- checkpoint
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self, packed: bool = False) -> dict[str, Any]:
         """Everything needed to resume bit-for-bit, as plain JSON-able types.
 
         The static scene and robot params are not included: they come from the scenario.
+        `packed`: the float arrays as `pack_floats` strings instead of lists (the world's
+        checkpoint, every tick: JSON spells each float out, ~1 µs apiece).
         """
         a, b = np.nonzero(self._pair_contact)
+        floats = pack_floats if packed else np.ndarray.tolist
         return {
             "schema": STATE_SCHEMA,
             "nrids": list(self.nrids),
             "dt_s": self.dt_s,
             "tick": self.tick,
             "t": self.t,
-            "poses": self.poses.tolist(),
-            "wheel": self.wheel.tolist(),
-            "remainder": self.remainder.tolist(),
+            "poses": floats(self.poses),
+            "wheel": floats(self.wheel),
+            "remainder": floats(self.remainder),
             "encoder_count": self.encoder_count.tolist(),
             "alive": self.alive.tolist(),
             "obstacle_contact": self._obstacle_contact.tolist(),
@@ -374,15 +378,15 @@ class WorldSim:
         sim = cls(
             params,
             state["nrids"],
-            state["poses"],
+            unpack_floats(state["poses"]).reshape(-1, 3),
             polygons,
             circles,
             float(state["dt_s"]),
             np.random.Generator(bit_gen),
         )
         n = len(sim.nrids)
-        sim.wheel = np.array(state["wheel"], dtype=float).reshape(n, 2)
-        sim.remainder = np.array(state["remainder"], dtype=float).reshape(n, 2)
+        sim.wheel = unpack_floats(state["wheel"]).reshape(n, 2)
+        sim.remainder = unpack_floats(state["remainder"]).reshape(n, 2)
         counts = state.get("encoder_count", np.zeros((n, 2)))  # older checkpoints: from 0
         sim.encoder_count = np.array(counts, dtype=np.int64).reshape(n, 2)
         sim.alive = np.array(state["alive"], dtype=bool).reshape(n)
@@ -416,6 +420,18 @@ def _min_upper(d: NDArray[np.float64]) -> float:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
+
+
+def pack_floats(a: NDArray[np.float64]) -> str:
+    """A float64 array as base64 of its little-endian bytes: exact, and no float to spell out."""
+    return base64.b64encode(np.ascontiguousarray(a, dtype="<f8").tobytes()).decode("ascii")
+
+
+def unpack_floats(v: Any) -> NDArray[np.float64]:
+    """The inverse of `pack_floats` (flat); a list of numbers is taken as it is."""
+    if isinstance(v, str):
+        return np.frombuffer(base64.b64decode(v, validate=True), dtype="<f8").astype(float)
+    return np.array(v, dtype=float)
 
 
 def _none_to_inf(x: float | None) -> float:

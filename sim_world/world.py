@@ -21,6 +21,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -51,6 +52,7 @@ from swarm.transport import ZenohOptions, direct, open_session
 log = logging.getLogger("swarm.world")
 
 CHECKPOINT_SLOTS = ("checkpoint-a.json", "checkpoint-b.json")  # written in turn (CheckpointFile)
+CHECKPOINT_SCHEMA = 2  # 2: the sim's float arrays packed, the report's changes beside it
 CHECKPOINT_HISTORY = "checkpoint-history.f64"  # the per-tick history, appended (HistoryLog)
 LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still alive
 OBSERVER_POLL_S = 0.01  # [s] how often the start re-checks for a subscriber of the truth
@@ -250,25 +252,39 @@ class WorldProcess:
         world by what happened since. The events and the formation state are serialised once
         each (`_CheckpointCache`): re-encoding a list of up to MAX_CHECKPOINT_EVENTS events
         every tick made the checkpoint's cost grow with the length of the run."""
+        cache = self._ck_cache
         with self.inbox.lock:
             formation = self.inbox.formation
-            events = self._ck_cache.events_json(self.inbox.events)
+            events = cache.list_json("events", self.inbox.events, vars, MAX_CHECKPOINT_EVENTS)
+        recorder = self.recorder.state_dict()
+        # The report's mode and leader changes are only appended to: serialised once each.
+        modes = cache.list_json("modes", recorder.pop("modes"))
+        leaders = cache.list_json("leaders", recorder.pop("leaders"))
         state = {
-            "schema": 1,
+            "schema": CHECKPOINT_SCHEMA,
             "scenario": str(self.cfg.scenario.path),
             "seed": self.cfg.seed,
-            "sim": self.sim.state_dict(),
+            "sim": self.sim.state_dict(packed=True),
             "encoder": self.encoder.tolist(),
             "dead": sorted(self.dead),
-            "formation": self._ck_cache.formation_b64(formation),
-            "recorder": self.recorder.state_dict(),
+            "formation": cache.formation_b64(formation),
+            "recorder": recorder,
             "last_cmd_seq": {str(k): v for k, v in self.last_cmd_seq.items()},
             "resumed": self.resumed,
         }
         if self._checkpoint_file is None:
             self._checkpoint_file = CheckpointFile(self.cfg.out_dir)
         body = json.dumps(state, separators=(",", ":")).encode()
-        self._checkpoint_file.write(body[:-1] + b',"events":' + events + b"}")
+        self._checkpoint_file.write(
+            body[:-1]
+            + b',"events":'
+            + events
+            + b',"recorder_modes":'
+            + modes
+            + b',"recorder_leaders":'
+            + leaders
+            + b"}"
+        )
         if self._history_log is None:
             self._history_log = HistoryLog(self.cfg.out_dir / CHECKPOINT_HISTORY)
         self._history_log.append(self.recorder)
@@ -276,8 +292,11 @@ class WorldProcess:
     def _restore(self, run_dir: Path) -> None:
         sc = self.cfg.scenario
         state = read_checkpoint(run_dir)
-        if state.get("schema") != 1:
+        if state.get("schema") not in (1, CHECKPOINT_SCHEMA):
             raise ResumeError(f"{run_dir}: unknown checkpoint schema {state.get('schema')!r}")
+        for part in ("modes", "leaders"):  # schema 2 keeps them beside the recorder's state
+            if f"recorder_{part}" in state:
+                state["recorder"][part] = state[f"recorder_{part}"]
         self.sim = WorldSim.from_state_dict(state["sim"], sc.mission.robot, sc.polygons, sc.circles)
         self.encoder = np.asarray(state["encoder"], dtype=np.int64).reshape(-1, 2)
         self.dead = set(state["dead"])
@@ -638,17 +657,26 @@ class _CheckpointCache:
     are only appended), and the formation state's base64 (until the state changes)."""
 
     def __init__(self) -> None:
-        self._events: list[bytes] = []  # JSON of events[i], for the events seen so far
-        self._events_of: list[EventMsg] | None = None  # the list they were taken from
+        # name -> (the list, JSON of each of its items so far): lists only appended to
+        self._lists: dict[str, tuple[list, list[bytes]]] = {}
         self._formation: tuple[FormationMsg | None, str | None] = (None, None)
 
-    def events_json(self, events: list[EventMsg], keep: int = MAX_CHECKPOINT_EVENTS) -> bytes:
-        """JSON array of the last `keep` of `events`."""
-        if events is not self._events_of or len(events) < len(self._events):
-            self._events, self._events_of = [], events  # a new list (restored): start over
+    def list_json(
+        self,
+        name: str,
+        items: list,
+        to_json: Callable[[Any], Any] = lambda item: item,
+        keep: int | None = None,
+    ) -> bytes:
+        """JSON array of the last `keep` (all if None) of `items`, a list only appended to;
+        each item is serialised once (`to_json` makes it JSON-able)."""
+        seen, done = self._lists.get(name, (None, []))
+        if items is not seen or len(items) < len(done):
+            done = []  # a new list (restored): start over
         dumps = functools.partial(json.dumps, separators=(",", ":"))
-        self._events += [dumps(vars(e)).encode() for e in events[len(self._events) :]]
-        return b"[" + b",".join(self._events[-keep:]) + b"]"
+        done += [dumps(to_json(item)).encode() for item in items[len(done) :]]
+        self._lists[name] = (items, done)
+        return b"[" + b",".join(done if keep is None else done[-keep:]) + b"]"
 
     def formation_b64(self, formation: FormationMsg | None) -> str | None:
         if formation is None:

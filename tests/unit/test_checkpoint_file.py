@@ -141,16 +141,20 @@ _EVENTS = st.lists(
 @settings(max_examples=60, deadline=None)
 @given(st.lists(_EVENTS, min_size=1, max_size=6), st.integers(1, 40))
 def test_the_cached_events_are_the_last_events_as_json(batches, keep):
-    """_CheckpointCache.events_json serialises each event once, yet always equals encoding the
-    whole tail afresh, also when the list is replaced (a restore)."""
+    """_CheckpointCache.list_json serialises each event once, yet always equals encoding the
+    whole tail afresh, also when the list is replaced (a restore), and one list's cache never
+    answers for another's."""
     cache = _CheckpointCache()
     events: list[EventMsg] = []
+    modes: list[dict] = []
     for k, batch in enumerate(batches):
         if k == 3:
             events = list(events[:2])  # a restored world: a new, shorter list
         events.extend(batch)
-        got = cache.events_json(events, keep)
+        modes.append({"t": float(k), "sigma": k % 4})
+        got = cache.list_json("events", events, vars, keep)
         assert json.loads(got) == [vars(e) for e in events[-keep:]]
+        assert json.loads(cache.list_json("modes", modes)) == modes
 
 
 def test_the_formation_is_encoded_again_only_when_it_changes():

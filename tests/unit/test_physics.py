@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import box
 
-from sim_world.physics import WorldSim
+from sim_world.physics import WorldSim, pack_floats, unpack_floats
 from swarm.kinematics import unicycle_step, wheels_from_body
 from swarm.params import LidarSpec, RobotParams
 
@@ -171,7 +171,9 @@ def test_encoder_remainder_carries_so_only_quantisation_remains():
     np.testing.assert_array_equal(total, np.floor(rotation * z / (2 * math.pi)))
 
 
-def test_checkpoint_round_trip_gives_identical_steps():
+@pytest.mark.parametrize("packed", [False, True])
+def test_checkpoint_round_trip_gives_identical_steps(packed):
+    """Plain lists and the world checkpoint's packed floats alike resume bit for bit."""
     params = RobotParams(lidar=LidarSpec(beams=90, range_m=6.0, noise_m=0.01))
     polygons, circles = [box(3, -1, 4, 1)], [(0.0, 3.0, 0.5)]
     sim = make_sim(
@@ -182,7 +184,8 @@ def test_checkpoint_round_trip_gives_identical_steps():
     for _ in range(20):
         sim.step()
     sim.mark_dead(3)
-    text = json.dumps(sim.state_dict())  # plain JSON types
+    text = json.dumps(sim.state_dict(packed=packed))  # plain JSON types
+    assert isinstance(json.loads(text)["poses"], str if packed else list)
     twin = WorldSim.from_state_dict(json.loads(text), params, polygons, circles)
     for _ in range(30):
         a, b = sim.step(), twin.step()
@@ -200,3 +203,17 @@ def test_checkpoint_schema_is_checked():
     state["schema"] = 99
     with pytest.raises(ValueError, match="schema"):
         WorldSim.from_state_dict(state, PARAMS, [], [])
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(
+        st.floats(allow_nan=False, allow_infinity=True) | st.sampled_from([-0.0, 5e-324]),
+        max_size=40,
+    )
+)
+def test_packed_floats_come_back_bit_for_bit(values):
+    a = np.array(values, dtype=float)
+    back = unpack_floats(pack_floats(a))
+    assert back.tobytes() == a.tobytes() and back.flags.writeable
+    np.testing.assert_array_equal(unpack_floats(a.tolist()), a)  # lists as they are
