@@ -1,5 +1,6 @@
-"""The compiled parts: the lidar's narrow phase (sim_world/_lidar_kernel.c) and the
-avoidance's clearance (agents/_avoidance_kernel.c).
+"""The compiled parts: the lidar's narrow phase (sim_world/_lidar_kernel.c), the avoidance's
+clearance (agents/_avoidance_kernel.c) and the front of the leader's passage measurement
+(swarm/_perception_kernel.c).
 
 Optional: where no C compiler is found the install goes on without them and the same code
 runs in numpy, to the same results (docs/decisions.md, "The lidar's narrow phase in C").
@@ -21,6 +22,12 @@ setup(
         Extension(
             "agents._avoidance_kernel",
             sources=["agents/_avoidance_kernel.c"],
+            extra_compile_args=FLAGS,
+            optional=True,
+        ),
+        Extension(
+            "swarm._perception_kernel",
+            sources=["swarm/_perception_kernel.c"],
             extra_compile_args=FLAGS,
             optional=True,
         ),

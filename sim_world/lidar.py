@@ -22,7 +22,6 @@ cast is ~150 calls on arrays of a few hundred entries: in C the world's step is 
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,7 +32,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry.polygon import orient
 
-from swarm.params import LidarSpec, beam_unit_vectors
+from swarm.params import LidarSpec, beam_unit_rows
 
 try:  # the narrow phase compiled (sim_world/_lidar_kernel.c), when the install could build it
     from sim_world import _lidar_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
@@ -112,14 +111,6 @@ def _build_grid(
     table = np.full((nx * ny + 1, max(int(per_cell.max()), 1)), -1, dtype=np.int32)
     table[cell, rank] = prim
     return _Grid(origin, (nx, ny), table)
-
-
-@functools.lru_cache(maxsize=32)
-def _unit_rows(beams: int, fov_rad: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """cos and sin of the beam angles, each contiguous (the kernel's layout), read-only."""
-    rows = np.ascontiguousarray(beam_unit_vectors(beams, fov_rad).T)
-    rows.setflags(write=False)
-    return rows[0], rows[1]
 
 
 def _grid_candidates(grid: _Grid, points_xy: NDArray[np.float64], cell_m: float) -> NDArray:
@@ -314,7 +305,7 @@ class LidarScene:
             raise ValueError(f"self_index: expected shape ({n_cast},), got {me.shape}")
         cos_h, sin_h = np.cos(h), np.sin(h)
         if self.compiled:
-            cos_a, sin_a = _unit_rows(spec.beams, spec.fov_rad)
+            cos_a, sin_a = beam_unit_rows(spec.beams, spec.fov_rad)
             if not len(bxy):
                 me = np.full(n_cast, -1, dtype=np.int64)
             (sgx, sgy), (snx, sny) = seg_grid.origin_xy.tolist(), seg_grid.shape

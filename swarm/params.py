@@ -94,6 +94,14 @@ def beam_unit_vectors(beams: int, fov_rad: float) -> NDArray[np.float64]:
     return out
 
 
+@functools.lru_cache(maxsize=32)
+def beam_unit_rows(beams: int, fov_rad: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """cos and sin of `beam_angles`, each contiguous (the compiled kernels' layout), read-only."""
+    rows = np.ascontiguousarray(beam_unit_vectors(beams, fov_rad).T)
+    rows.setflags(write=False)
+    return rows[0], rows[1]
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Geometry and limits of one robot (DESIGN.md §7 `robot:`); SI units."""

@@ -67,7 +67,12 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import LineString
 
 from swarm.kinematics import Pose2D, pairwise_distances, robot_to_world, world_to_robot
-from swarm.params import LidarSpec
+from swarm.params import LidarSpec, beam_unit_rows
+
+try:  # the scan's front compiled (swarm/_perception_kernel.c), when the install could build it
+    from swarm import _perception_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
+except ImportError:  # no C compiler at install time: numpy, the same report
+    _KERNEL = None
 
 NO_HIT_EPS_M = 1e-6  # [m] a range within this of range_m counts as "hit nothing"
 EXTENT_DIRECT_MAX = 48  # up to this many points, all pairs are cheaper than a convex hull
@@ -233,6 +238,82 @@ def _crossing_x(a: NDArray[np.float64], b: NDArray[np.float64]) -> float | None:
     return float(a[0] + (b[0] - a[0]) * a[1] / (a[1] - b[1]))
 
 
+_Front = tuple[
+    NDArray[np.float64],  # the ranges, as float64
+    NDArray[np.float64],  # (k, 2) world hit points, robots' hits left out
+    NDArray[np.int64],  # (k,) their beams
+    NDArray[np.int64],  # beams that hit known robots: what is behind them is unseen
+    NDArray[np.float64],  # (k, 2) the points in the path frame
+    NDArray[np.bool_],  # (k,) whether each lies in the look-ahead window
+    list[NDArray[np.int64]],  # rows of each cluster (eq. 28-29), in beam order
+]
+
+
+def _scan_front(
+    pose: Pose2D,
+    ranges: ArrayLike,
+    spec: LidarSpec,
+    heading_rad: float,
+    look_ahead_m: float,
+    band: float,
+    others: NDArray[np.float64],
+    ignore_radius_m: float,
+    gap_m: float,
+    full_circle: bool,
+) -> _Front:
+    """What `measure_passage` starts from, in numpy (see `_scan_front_compiled`)."""
+    pts, idx = scan_points(pose, ranges, spec)
+    hidden = np.empty(0, dtype=int)
+    if len(pts) and len(others):
+        far = (pairwise_distances(pts, others) > ignore_radius_m).all(axis=1)
+        hidden = idx[~far]
+        pts, idx = pts[far], idx[far]
+    frame = Pose2D(pose.x, pose.y, heading_rad)
+    local = world_to_robot(frame, pts).reshape(-1, 2)
+    inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
+    groups = _groups(pts, idx, gap_m, spec.beams, full_circle)
+    return np.asarray(ranges, dtype=float), pts, idx, hidden, local, inside, groups
+
+
+def _scan_front_compiled(
+    pose: Pose2D,
+    ranges: ArrayLike,
+    spec: LidarSpec,
+    heading_rad: float,
+    look_ahead_m: float,
+    band: float,
+    others: NDArray[np.float64],
+    ignore_radius_m: float,
+    gap_m: float,
+    full_circle: bool,
+) -> _Front:
+    """`_scan_front` in one call of swarm/_perception_kernel.c: the same arrays bit for bit.
+    A scan's hits come in beam order, so its clusters are runs between the kernel's cuts."""
+    r = np.ascontiguousarray(np.asarray(ranges, dtype=float).reshape(-1))
+    if r.shape[0] != spec.beams:
+        raise ValueError(f"scan: expected {spec.beams} ranges (LidarSpec.beams), got {r.shape[0]}")
+    unit_x, unit_y = beam_unit_rows(spec.beams, spec.fov_rad)
+    n = spec.beams
+    pts, local = np.empty((n, 2)), np.empty((n, 2))
+    idx, hidden, cuts = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    inside = np.empty(n, dtype=bool)
+    k, n_hidden, n_cuts = _KERNEL.scan_front(  # type: ignore[union-attr]
+        r, unit_x, unit_y, np.ascontiguousarray(others), spec.range_m - NO_HIT_EPS_M,
+        pose.x, pose.y, math.cos(pose.theta), math.sin(pose.theta), ignore_radius_m,
+        math.cos(heading_rad), math.sin(heading_rad), look_ahead_m, band, gap_m,
+        pts, idx, hidden, local, inside, cuts,
+    )  # fmt: skip
+    pts, idx, local, inside = pts[:k], idx[:k], local[:k], inside[:k]
+    groups: list[NDArray[np.int64]] = []
+    if k:
+        rows = np.arange(k)
+        bounds = [0, *cuts[:n_cuts].tolist(), k]
+        groups = [rows[a:b] for a, b in itertools.pairwise(bounds)]
+        if full_circle and len(groups) > 1 and math.dist(pts[-1], pts[0]) < gap_m:
+            groups = [np.concatenate([groups[-1], groups[0]]), *groups[1:-1]]
+    return r, pts, idx, hidden[:n_hidden], local, inside, groups
+
+
 def measure_passage(
     pose: Pose2D,
     ranges: ArrayLike,
@@ -245,11 +326,14 @@ def measure_passage(
     band_m: float | None = None,
     ignore_xy: ArrayLike | None = None,
     ignore_radius_m: float = 0.0,
+    compiled: bool = True,
 ) -> PassageReport:
     """The bottleneck the path along `heading_rad` must pass, and the clusters ahead (eq. 25-33).
 
     robot_width_m is d_r' and formation_width_m is D_Fmax; see the module docstring for the
-    rules. Two walls 3 m apart along the heading:
+    rules. `compiled`: the scan's front (hits, robots set aside, window, cluster breaks) in C
+    where the install built swarm/_perception_kernel.c, else numpy: the same report either way.
+    Two walls 3 m apart along the heading:
 
     >>> spec = LidarSpec(beams=360, range_m=8.0)
     >>> ang = spec.angles()
@@ -261,25 +345,21 @@ def measure_passage(
     (3.0, 0.0, False)
     """
     band = formation_width_m if band_m is None else band_m
-    pts, idx = scan_points(pose, ranges, spec)
-    hidden = np.empty(0, dtype=int)  # beams that hit known robots: what is behind is unseen
-    if ignore_xy is not None and ignore_radius_m > 0 and len(pts):
-        others = np.asarray(ignore_xy, dtype=float).reshape(-1, 2)
-        if len(others):
-            far = (pairwise_distances(pts, others) > ignore_radius_m).all(axis=1)
-            hidden = idx[~far]
-            pts, idx = pts[far], idx[far]
-    frame = Pose2D(pose.x, pose.y, heading_rad)
-    local = world_to_robot(frame, pts).reshape(-1, 2)
-    inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
     full_circle = spec.fov_rad >= 2 * math.pi - 1e-9
+    others = np.zeros((0, 2))
+    if ignore_xy is not None and ignore_radius_m > 0:
+        others = np.asarray(ignore_xy, dtype=float).reshape(-1, 2)
+    front = _scan_front_compiled if _KERNEL is not None and compiled else _scan_front
+    r, pts, idx, hidden, local, inside, groups = front(
+        pose, ranges, spec, heading_rad, look_ahead_m, band, others, ignore_radius_m,
+        robot_width_m, full_circle,
+    )  # fmt: skip
     # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
     # is its whole size (a long wall whose end pokes into the window is not a small post).
     raw: list[tuple[Cluster, NDArray[np.float64], NDArray[np.int64]]] = []
-    r = np.asarray(ranges, dtype=float)
     fringe_m = spec.range_m - robot_width_m
     at_fringe: list[bool] = []  # per raw cluster: its obstacle reaches past fringe_m
-    for g in _groups(pts, idx, robot_width_m, spec.beams, full_circle):
+    for g in groups:
         mask = inside[g]
         if not mask.any():
             continue

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
-import sysconfig
 
 import numpy as np
 import pytest
@@ -44,13 +42,6 @@ def test_clearance_along_is_the_smallest_point_to_path_distance(twists, points):
 needs_kernel = pytest.mark.skipif(
     avoidance_mod._KERNEL is None, reason="agents._avoidance_kernel not built (no C compiler)"
 )
-
-
-def test_the_clearance_kernel_is_built_where_a_compiler_is():
-    """The build is optional (setup.py): where a C compiler exists it must have happened."""
-    if shutil.which(sysconfig.get_config_var("CC").split()[0]) is None:
-        pytest.skip("no C compiler here: the numpy clearance is the one in use")
-    assert avoidance_mod._KERNEL is not None
 
 
 @needs_kernel

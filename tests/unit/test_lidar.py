@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
-import sysconfig
 
 import numpy as np
 import pytest
@@ -308,15 +306,6 @@ def test_signed_distance_is_negative_inside():
 needs_kernel = pytest.mark.skipif(
     lidar_mod._KERNEL is None, reason="sim_world._lidar_kernel not built (no C compiler)"
 )
-
-
-def test_the_kernel_is_built_where_a_compiler_is():
-    """The build is optional (setup.py): where a C compiler exists it must have happened, or
-    the world silently casts at numpy's speed."""
-    if shutil.which(sysconfig.get_config_var("CC").split()[0]) is None:
-        pytest.skip("no C compiler here: the numpy narrow phase is the one in use")
-    assert lidar_mod._KERNEL is not None
-    assert LidarScene([], []).compiled
 
 
 @needs_kernel

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, box
 from shapely.ops import unary_union
 
+import swarm.perception as perception_mod
 from swarm.formation import formation_width, library_shape
 from swarm.kinematics import Pose2D, robot_to_world
 from swarm.params import LidarSpec
@@ -388,3 +389,56 @@ def test_a_way_seen_only_end_on_decides_nothing_instead_of_blocking():
     # The near block reaching to within a robot's width of the wall: one obstacle, no way.
     rep = measure(Pose2D(0, 0, 0), [box(1.5, 0.6, 4.0, 3.0), ahead])
     assert rep.blocked and not rep.undecided
+
+
+# -- the compiled front (swarm/_perception_kernel.c) -------------------------------------------
+
+
+def _canonical(x):
+    """A report as nested tuples, floats by their bits and arrays by their bytes."""
+    if dataclasses.is_dataclass(x):
+        return (type(x).__name__, *(_canonical(getattr(x, f.name)) for f in dataclasses.fields(x)))
+    if isinstance(x, np.ndarray):
+        return (x.shape, str(x.dtype), x.tobytes())
+    if isinstance(x, (tuple, list)):
+        return tuple(_canonical(v) for v in x)
+    return float(x).hex() if isinstance(x, float) else x
+
+
+@pytest.mark.skipif(perception_mod._KERNEL is None, reason="swarm._perception_kernel not built")
+@settings(max_examples=150, deadline=None)
+@given(
+    pose=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-math.pi, math.pi)),
+    heading=st.floats(-math.pi, math.pi),
+    boxes=st.lists(
+        st.tuples(st.floats(-7, 7), st.floats(-7, 7), st.floats(0.05, 3), st.floats(0.05, 3)),
+        max_size=8,
+    ),
+    others=st.lists(st.tuples(st.floats(-6, 6), st.floats(-6, 6)), max_size=4),
+    ignore_radius=st.sampled_from([0.0, 0.4, 1.5]),
+    beams_fov=st.sampled_from([(360, 2 * math.pi), (90, 2 * math.pi), (181, math.pi)]),
+    noise=st.lists(st.sampled_from([0.0, math.inf, -1.0, math.nan]), min_size=3, max_size=3),
+)
+def test_the_compiled_front_gives_the_same_report_bit_for_bit(
+    pose, heading, boxes, others, ignore_radius, beams_fov, noise
+):
+    """Hits, robots set aside, the window, cluster breaks and the seam: every field of the
+    report, each cluster's extent included, the same with either front; beams reading inf,
+    NaN or a negative range (hit nothing) too."""
+    spec = LidarSpec(beams=beams_fov[0], range_m=8.0, fov_rad=beams_fov[1])
+    p = Pose2D(*pose)
+    obstacles = [box(x, y, x + w, y + h) for x, y, w, h in boxes]
+    ranges = cast(p, obstacles, spec) if obstacles else np.full(spec.beams, spec.range_m)
+    ranges[: len(noise)] = noise
+    kw = dict(
+        heading_rad=heading,
+        look_ahead_m=6.0,
+        robot_width_m=D_R,
+        formation_width_m=D_FMAX,
+        ignore_xy=others or None,
+        ignore_radius_m=ignore_radius,
+    )
+    reports = [measure_passage(p, ranges, spec, **kw, compiled=c) for c in (False, True)]
+    assert _canonical(reports[0]) == _canonical(reports[1])
+    extents = [[float(c.extent_m).hex() for c in r.clusters] for r in reports]
+    assert extents[0] == extents[1]
