@@ -207,8 +207,14 @@ def test_unknown_shape_and_bad_spacing():
 @given(random_trees(), st.floats(0.1, 3))
 def test_the_spread_and_smallest_gap_kept_with_a_matrix_are_those_of_its_slots(m, s):
     """Both are computed once, when the matrix is made (the strategy asks every tick); they
-    must be what the slots say, for scaled and relabelled copies too."""
-    for mat in (m, m.scaled(s), m.relabelled({n: n + 100 for n in m.nrids})):
+    must be what the slots say, for scaled and relabelled copies too. (A shrink can bring two
+    slots closer than SLOT_GAP_MIN_M: no formation, `scaled` refuses it, and the draw goes.)"""
+    try:
+        shrunk = m.scaled(s)
+    except FormationError as e:
+        assume("share a slot" not in str(e))
+        raise
+    for mat in (m, shrunk, m.relabelled({n: n + 100 for n in m.nrids})):
         slots = mat.slots()
         assert lateral_spread(mat) == float(slots[:, 1].max() - slots[:, 1].min())
         gaps = [
