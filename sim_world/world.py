@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import functools
+import importlib.util
 import json
 import logging
 import os
@@ -321,6 +322,13 @@ class WorldProcess:
         """Run to the end; returns the exit code (0 success, 1 failure)."""
         sc = self.cfg.scenario
         wall0 = time.monotonic()
+        missing = missing_kernels()
+        if missing:
+            log.warning(
+                "C kernels not built (%s): their numpy code runs instead, the same results more "
+                "slowly; with a C compiler, reinstall (pip install -e .) to build them",
+                ", ".join(missing),
+            )
         outcome = "interrupted"
         rrd = self.cfg.out_dir / "run.rrd"
         if self.resumed and rrd.exists():  # keep the recording of the part before the crash
@@ -848,6 +856,14 @@ class _Publishers:
     def event(self, t: float, source: str, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
         self._events.put(encode(EventMsg(t, source, kind, text)))
+
+
+KERNELS = ("sim_world._lidar_kernel", "agents._avoidance_kernel", "swarm._perception_kernel")
+
+
+def missing_kernels() -> list[str]:
+    """The optional C kernels (setup.py) this install did not build."""
+    return [name for name in KERNELS if importlib.util.find_spec(name) is None]
 
 
 def install_stop_handlers(stop: Callable[[str], None]) -> None:

@@ -3,6 +3,7 @@ built, or the world, the followers and the leader silently run at numpy's speed.
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import sysconfig
 
@@ -12,6 +13,7 @@ import agents.avoidance
 import sim_world.lidar
 import swarm.perception
 from sim_world.lidar import LidarScene
+from sim_world.world import KERNELS, missing_kernels
 
 USERS = {
     "sim_world._lidar_kernel": sim_world.lidar,
@@ -32,6 +34,17 @@ def test_each_kernel_is_built_where_a_compiler_is(module):
     kernel = USERS[module]._KERNEL
     assert kernel is not None, f"{module} was not built: pip install -e . shows why"
     assert kernel.__name__ == module
+
+
+def test_the_world_names_the_kernels_it_misses(monkeypatch):
+    """What the world's log warns of: every kernel in USERS, and only the unbuilt ones."""
+    assert set(KERNELS) == set(USERS)
+    assert missing_kernels() == [m for m in KERNELS if USERS[m]._KERNEL is None]
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name: None if name in KERNELS else real(name)
+    )
+    assert missing_kernels() == list(KERNELS)
 
 
 def test_the_scene_casts_with_the_kernel_by_default():
