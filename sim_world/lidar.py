@@ -195,7 +195,7 @@ class LidarScene:
         if compiled and _KERNEL is None:
             raise ValueError("compiled: sim_world._lidar_kernel was not built by this install")
         self.cell_m = float(cell_m)
-        # The narrow phase in C (`compiled_kernel`) unless told otherwise; the same ranges.
+        # The narrow phase in C where it was built, unless told otherwise: the same ranges.
         self.compiled = _KERNEL is not None if compiled is None else bool(compiled)
         self.segments = _segments_of(polygons)  # (S, 4) x0, y0, x1, y1
         self.circles = _circles_of(circles)  # (C, 3) cx, cy, r
