@@ -11,11 +11,11 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP_RUN): pyproject.toml setup.py $(wildcard */_*_kernel.c) | $(BIN)/python
+$(STAMP_RUN): pyproject.toml setup.py $(wildcard */_*_kernel.c */_kernel_*.h) | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[viz]'
 	touch $@
 
-$(STAMP_DEV): pyproject.toml setup.py $(wildcard */_*_kernel.c) | $(BIN)/python
+$(STAMP_DEV): pyproject.toml setup.py $(wildcard */_*_kernel.c */_kernel_*.h) | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[viz,dev,secure]'
 	touch $@ $(STAMP_RUN)
 

@@ -10,6 +10,7 @@ from setuptools import Extension, setup
 
 # No fused multiply-adds: every result bit for bit the numpy code's.
 FLAGS = ["-O2", "-ffp-contract=off"]
+SHARED = ["swarm/_kernel_buffers.h"]  # the buffer checks every kernel includes
 
 setup(
     ext_modules=[
@@ -17,18 +18,21 @@ setup(
             "sim_world._lidar_kernel",
             sources=["sim_world/_lidar_kernel.c"],
             extra_compile_args=FLAGS,
+            depends=SHARED,
             optional=True,
         ),
         Extension(
             "agents._avoidance_kernel",
             sources=["agents/_avoidance_kernel.c"],
             extra_compile_args=FLAGS,
+            depends=SHARED,
             optional=True,
         ),
         Extension(
             "swarm._perception_kernel",
             sources=["swarm/_perception_kernel.c"],
             extra_compile_args=FLAGS,
+            depends=SHARED,
             optional=True,
         ),
     ]

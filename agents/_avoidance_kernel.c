@@ -7,8 +7,7 @@
  * contraction into fused multiply-adds (-ffp-contract=off): the same doubles bit for bit
  * (tests/agents/test_avoidance.py).
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "../swarm/_kernel_buffers.h"
 #include <math.h>
 
 static PyObject *clearance_along(PyObject *self, PyObject *args) {
@@ -57,7 +56,12 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_avoidance_kernel",
-                                    "Compiled clearance of rolled-out paths.", -1, methods};
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "_avoidance_kernel",
+    .m_doc = "Compiled clearance of rolled-out paths.",
+    .m_size = -1,
+    .m_methods = methods,
+};
 
 PyMODINIT_FUNC PyInit__avoidance_kernel(void) { return PyModule_Create(&module); }

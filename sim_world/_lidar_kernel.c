@@ -15,8 +15,7 @@
  * cull and the facing test, then each pair's beams. Arguments are C-contiguous buffers (numpy
  * arrays); `out` is updated in place.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "../swarm/_kernel_buffers.h"
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -124,15 +123,6 @@ static const int32_t *cell_list(const int32_t *table, Py_ssize_t k, double gx, d
     return table + row * k;
 }
 
-static int sized(Py_buffer *buf, Py_ssize_t n, Py_ssize_t item, const char *name) {
-    if (buf->len != n * item) {
-        PyErr_Format(PyExc_ValueError, "%s: expected %zd bytes, got %zd", name, n * item,
-                     buf->len);
-        return 0;
-    }
-    return 1;
-}
-
 #define N_BUF 15
 
 static PyObject *cast(PyObject *self, PyObject *args) {
@@ -203,8 +193,7 @@ static PyObject *cast(PyObject *self, PyObject *args) {
     result = Py_None;
     Py_INCREF(result);
 done:
-    for (int i = 0; i < N_BUF; i++)
-        if (b[i].obj != NULL) PyBuffer_Release(&b[i]);
+    release_all(b, N_BUF);
     return result;
 }
 
@@ -217,7 +206,12 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_lidar_kernel",
-                                    "Compiled narrow phase of the lidar cast.", -1, methods};
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "_lidar_kernel",
+    .m_doc = "Compiled narrow phase of the lidar cast.",
+    .m_size = -1,
+    .m_methods = methods,
+};
 
 PyMODINIT_FUNC PyInit__lidar_kernel(void) { return PyModule_Create(&module); }

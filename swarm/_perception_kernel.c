@@ -9,22 +9,12 @@
  * caller, distances from hypot as numpy's np.hypot takes them. tests/unit/test_perception.py
  * compares the two bit for bit.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_kernel_buffers.h"
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
 
 #define N_BUF 10
-
-static int sized(Py_buffer *buf, Py_ssize_t n, Py_ssize_t item, const char *name) {
-    if (buf->len != n * item) {
-        PyErr_Format(PyExc_ValueError, "%s: expected %zd bytes, got %zd", name, n * item,
-                     buf->len);
-        return 0;
-    }
-    return 1;
-}
 
 static PyObject *scan_front(PyObject *self, PyObject *args) {
     Py_buffer b[N_BUF];
@@ -73,8 +63,7 @@ static PyObject *scan_front(PyObject *self, PyObject *args) {
     }
     result = Py_BuildValue("nnn", k, n_hidden, n_cuts);
 done:
-    for (int i = 0; i < N_BUF; i++)
-        if (b[i].obj != NULL) PyBuffer_Release(&b[i]);
+    release_all(b, N_BUF);
     return result;
 }
 
@@ -86,7 +75,12 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_perception_kernel",
-                                    "Compiled front of the passage measurement.", -1, methods};
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "_perception_kernel",
+    .m_doc = "Compiled front of the passage measurement.",
+    .m_size = -1,
+    .m_methods = methods,
+};
 
 PyMODINIT_FUNC PyInit__perception_kernel(void) { return PyModule_Create(&module); }

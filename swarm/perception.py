@@ -260,35 +260,22 @@ def _scan_front(
     ignore_radius_m: float,
     gap_m: float,
     full_circle: bool,
+    compiled: bool,
 ) -> _Front:
-    """What `measure_passage` starts from, in numpy (see `_scan_front_compiled`)."""
-    pts, idx = scan_points(pose, ranges, spec)
-    hidden = np.empty(0, dtype=int)
-    if len(pts) and len(others):
-        far = (pairwise_distances(pts, others) > ignore_radius_m).all(axis=1)
-        hidden = idx[~far]
-        pts, idx = pts[far], idx[far]
-    frame = Pose2D(pose.x, pose.y, heading_rad)
-    local = world_to_robot(frame, pts).reshape(-1, 2)
-    inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
-    groups = _groups(pts, idx, gap_m, spec.beams, full_circle)
-    return np.asarray(ranges, dtype=float), pts, idx, hidden, local, inside, groups
-
-
-def _scan_front_compiled(
-    pose: Pose2D,
-    ranges: ArrayLike,
-    spec: LidarSpec,
-    heading_rad: float,
-    look_ahead_m: float,
-    band: float,
-    others: NDArray[np.float64],
-    ignore_radius_m: float,
-    gap_m: float,
-    full_circle: bool,
-) -> _Front:
-    """`_scan_front` in one call of swarm/_perception_kernel.c: the same arrays bit for bit.
-    A scan's hits come in beam order, so its clusters are runs between the kernel's cuts."""
+    """What `measure_passage` starts from: in one call of swarm/_perception_kernel.c where it
+    was built and `compiled`, else in numpy; the same arrays bit for bit."""
+    if not (compiled and _KERNEL is not None):
+        pts, idx = scan_points(pose, ranges, spec)
+        hidden = np.empty(0, dtype=int)
+        if len(pts) and len(others):
+            far = (pairwise_distances(pts, others) > ignore_radius_m).all(axis=1)
+            hidden = idx[~far]
+            pts, idx = pts[far], idx[far]
+        frame = Pose2D(pose.x, pose.y, heading_rad)
+        local = world_to_robot(frame, pts).reshape(-1, 2)
+        inside = (local[:, 0] > 0) & (local[:, 0] < look_ahead_m) & (np.abs(local[:, 1]) < band)
+        groups = _groups(pts, idx, gap_m, spec.beams, full_circle)
+        return np.asarray(ranges, dtype=float), pts, idx, hidden, local, inside, groups
     r = np.ascontiguousarray(np.asarray(ranges, dtype=float).reshape(-1))
     if r.shape[0] != spec.beams:
         raise ValueError(f"scan: expected {spec.beams} ranges (LidarSpec.beams), got {r.shape[0]}")
@@ -297,7 +284,7 @@ def _scan_front_compiled(
     pts, local = np.empty((n, 2)), np.empty((n, 2))
     idx, hidden, cuts = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
     inside = np.empty(n, dtype=bool)
-    k, n_hidden, n_cuts = _KERNEL.scan_front(  # type: ignore[union-attr]
+    k, n_hidden, n_cuts = _KERNEL.scan_front(
         r, unit_x, unit_y, np.ascontiguousarray(others), spec.range_m - NO_HIT_EPS_M,
         pose.x, pose.y, math.cos(pose.theta), math.sin(pose.theta), ignore_radius_m,
         math.cos(heading_rad), math.sin(heading_rad), look_ahead_m, band, gap_m,
@@ -305,7 +292,7 @@ def _scan_front_compiled(
     )  # fmt: skip
     pts, idx, local, inside = pts[:k], idx[:k], local[:k], inside[:k]
     groups: list[NDArray[np.int64]] = []
-    if k:
+    if k:  # a scan's hits come in beam order: its clusters are runs between the cuts
         rows = np.arange(k)
         bounds = [0, *cuts[:n_cuts].tolist(), k]
         groups = [rows[a:b] for a, b in itertools.pairwise(bounds)]
@@ -349,10 +336,9 @@ def measure_passage(
     others = np.zeros((0, 2))
     if ignore_xy is not None and ignore_radius_m > 0:
         others = np.asarray(ignore_xy, dtype=float).reshape(-1, 2)
-    front = _scan_front_compiled if _KERNEL is not None and compiled else _scan_front
-    r, pts, idx, hidden, local, inside, groups = front(
+    r, pts, idx, hidden, local, inside, groups = _scan_front(
         pose, ranges, spec, heading_rad, look_ahead_m, band, others, ignore_radius_m,
-        robot_width_m, full_circle,
+        robot_width_m, full_circle, compiled,
     )  # fmt: skip
     # Cluster the whole scan, then keep each obstacle's part in the window: an obstacle's size
     # is its whole size (a long wall whose end pokes into the window is not a small post).
