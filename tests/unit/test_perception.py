@@ -45,7 +45,8 @@ def cast(pose: Pose2D, obstacles, spec: LidarSpec = SPEC) -> np.ndarray:
     )
     rays = shapely.linestrings([[(pose.x, pose.y), (float(e[0]), float(e[1]))] for e in ends])
     hits = shapely.intersection(rays, world)
-    r = shapely.distance(Point(pose.x, pose.y), hits)
+    with np.errstate(invalid="ignore"):  # a ray that hits nothing: NaN, replaced below
+        r = shapely.distance(Point(pose.x, pose.y), hits)
     return np.where(shapely.is_empty(hits), spec.range_m, np.minimum(r, spec.range_m))
 
 
