@@ -47,8 +47,14 @@ typedef struct {
 static void beam_range(const Caster *c, double start, double width, double h, double shift,
                        long long *lo, long long *hi) {
     double rel = py_mod(start - h - c->a0, TWO_PI);
-    long long l = (long long)floor((rel - shift) / c->step) - c->pad;
-    long long u = (long long)floor((rel + width - shift) / c->step) + c->pad;
+    double fl = floor((rel - shift) / c->step), fu = floor((rel + width - shift) / c->step);
+    if (!(isfinite(fl) && isfinite(fu))) { /* a NaN pose: no beam (a cast to integer is UB) */
+        *lo = 0;
+        *hi = -1;
+        return;
+    }
+    long long l = (long long)fl - c->pad;
+    long long u = (long long)fu + c->pad;
     long long b = (long long)c->beams;
     *lo = l < 0 ? 0 : (l > b ? b : l);
     *hi = u < -1 ? -1 : (u > b - 1 ? b - 1 : u);
