@@ -40,6 +40,7 @@ from launcher.view import ViewError, start_live_viewer
 from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
 from sim_world.scenario import Scenario
+from sim_world.world import missing_kernels
 from swarm.keys import Keys
 from swarm.messages import (
     DecodeError,
@@ -128,9 +129,23 @@ def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
     )
 
 
+def kernels_note() -> str | None:
+    """What `swarm up` says when this install built none or only some of the C kernels."""
+    missing = missing_kernels()
+    if not missing:
+        return None
+    return (
+        f"C kernels not built ({', '.join(missing)}): their numpy code runs instead, the same "
+        "results more slowly; with a C compiler, reinstall (pip install -e .) to build them"
+    )
+
+
 def run_up(cfg: UpConfig) -> int:
     """Run the scenario locally; the exit code of DESIGN.md §8."""
     console = Console(stderr=False)
+    note = kernels_note()
+    if note and not cfg.quiet:
+        console.print(f"[yellow]{note}[/yellow]")
     with cpu_latency_held(cfg.cpu_latency) as held:
         if held and not cfg.quiet:
             console.print(

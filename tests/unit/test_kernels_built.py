@@ -47,6 +47,16 @@ def test_the_world_names_the_kernels_it_misses(monkeypatch):
     assert missing_kernels() == list(KERNELS)
 
 
+def test_swarm_up_says_which_kernels_are_missing(monkeypatch):
+    import launcher.up as up
+
+    monkeypatch.setattr(up, "missing_kernels", lambda: [])
+    assert up.kernels_note() is None
+    monkeypatch.setattr(up, "missing_kernels", lambda: ["swarm._perception_kernel"])
+    note = up.kernels_note()
+    assert note is not None and "swarm._perception_kernel" in note and "reinstall" in note
+
+
 def test_the_scene_casts_with_the_kernel_by_default():
     if sim_world.lidar._KERNEL is None:
         pytest.skip("sim_world._lidar_kernel not built")
