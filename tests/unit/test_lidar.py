@@ -309,7 +309,7 @@ needs_kernel = pytest.mark.skipif(
 
 
 @needs_kernel
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(
     rects=st.lists(rect, max_size=4),
     walls=st.lists(wall, max_size=3),

@@ -38,7 +38,8 @@ def beam_gap_m(range_m: float) -> float:
 
 def cast(pose: Pose2D, obstacles, spec: LidarSpec = SPEC) -> np.ndarray:
     """Ranges [m] of every beam against shapely `obstacles` (range_m when nothing is hit)."""
-    world = unary_union(obstacles)
+    with np.errstate(divide="ignore", invalid="ignore"):  # GEOS's own arithmetic on slivers
+        world = unary_union(obstacles)
     ang = spec.angles() + pose.theta
     ends = np.stack(
         [pose.x + spec.range_m * np.cos(ang), pose.y + spec.range_m * np.sin(ang)], axis=-1
