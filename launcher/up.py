@@ -40,7 +40,7 @@ from launcher.view import ViewError, start_live_viewer
 from launcher.view import stop as stop_viewer
 from sim_world.recording import rerun_available
 from sim_world.scenario import Scenario
-from sim_world.world import missing_kernels
+from sim_world.world import kernels_note
 from swarm.keys import Keys
 from swarm.messages import (
     DecodeError,
@@ -126,17 +126,6 @@ def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
         not secure
         and largest_put_bytes(sc) <= LOW_LATENCY_MAX_PUT_B
         and len(sc.mission.starts) <= LOW_LATENCY_MAX_ROBOTS
-    )
-
-
-def kernels_note() -> str | None:
-    """What `swarm up` says when this install built none or only some of the C kernels."""
-    missing = missing_kernels()
-    if not missing:
-        return None
-    return (
-        f"C kernels not built ({', '.join(missing)}): their numpy code runs instead, the same "
-        "results more slowly; with a C compiler, reinstall (pip install -e .) to build them"
     )
 
 

@@ -322,13 +322,9 @@ class WorldProcess:
         """Run to the end; returns the exit code (0 success, 1 failure)."""
         sc = self.cfg.scenario
         wall0 = time.monotonic()
-        missing = missing_kernels()
-        if missing:
-            log.warning(
-                "C kernels not built (%s): their numpy code runs instead, the same results more "
-                "slowly; with a C compiler, reinstall (pip install -e .) to build them",
-                ", ".join(missing),
-            )
+        note = kernels_note()
+        if note:
+            log.warning("%s", note)
         outcome = "interrupted"
         rrd = self.cfg.out_dir / "run.rrd"
         if self.resumed and rrd.exists():  # keep the recording of the part before the crash
@@ -864,6 +860,18 @@ KERNELS = ("sim_world._lidar_kernel", "agents._avoidance_kernel", "swarm._percep
 def missing_kernels() -> list[str]:
     """The optional C kernels (setup.py) this install did not build."""
     return [name for name in KERNELS if importlib.util.find_spec(name) is None]
+
+
+def kernels_note() -> str | None:
+    """What the world's log and `swarm up` say when this install built only some of the C
+    kernels, or none; None when it built them all."""
+    missing = missing_kernels()
+    if not missing:
+        return None
+    return (
+        f"C kernels not built ({', '.join(missing)}): their numpy code runs instead, the same "
+        "results more slowly; with a C compiler, reinstall (pip install -e .) to build them"
+    )
 
 
 def install_stop_handlers(stop: Callable[[str], None]) -> None:

@@ -47,13 +47,15 @@ def test_the_world_names_the_kernels_it_misses(monkeypatch):
     assert missing_kernels() == list(KERNELS)
 
 
-def test_swarm_up_says_which_kernels_are_missing(monkeypatch):
+def test_the_world_and_swarm_up_say_which_kernels_are_missing(monkeypatch):
     import launcher.up as up
+    import sim_world.world as world
 
-    monkeypatch.setattr(up, "missing_kernels", lambda: [])
-    assert up.kernels_note() is None
-    monkeypatch.setattr(up, "missing_kernels", lambda: ["swarm._perception_kernel"])
-    note = up.kernels_note()
+    assert up.kernels_note is world.kernels_note  # one message, for the log and the console
+    monkeypatch.setattr(world, "missing_kernels", lambda: [])
+    assert world.kernels_note() is None
+    monkeypatch.setattr(world, "missing_kernels", lambda: ["swarm._perception_kernel"])
+    note = world.kernels_note()
     assert note is not None and "swarm._perception_kernel" in note and "reinstall" in note
 
 
