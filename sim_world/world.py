@@ -854,7 +854,12 @@ class _Publishers:
         self._events.put(encode(EventMsg(t, source, kind, text)))
 
 
-KERNELS = ("sim_world._lidar_kernel", "agents._avoidance_kernel", "swarm._perception_kernel")
+KERNELS = (
+    "sim_world._lidar_kernel",
+    "agents._avoidance_kernel",
+    "swarm._perception_kernel",
+    "swarm._wire_kernel",
+)
 
 
 def missing_kernels() -> list[str]:

@@ -694,6 +694,17 @@ _CODECS: dict[type, tuple[str, Callable[[Any], dict], Callable[[dict], Any]]] = 
 
 MESSAGE_TYPES: tuple[type, ...] = tuple(_CODECS)
 
+try:  # the per-tick messages' decoders compiled (swarm/_wire_kernel.c), where the install built it
+    from swarm import _wire_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
+except ImportError:  # no C compiler at install time: the Python decoders alone
+    _KERNEL = None
+# Which of them `_KERNEL.decode` takes. It accepts only payloads the Python decoder accepts,
+# to the same message, and leaves everything else (None) to it (tests/unit/test_wire_kernel.py).
+_COMPILED: dict[type, int] = {}
+if _KERNEL is not None:
+    _KERNEL.bind(PoseMsg, CmdMsg, SensorsMsg, functools.partial(np.frombuffer, dtype="<f4"))
+    _COMPILED = {PoseMsg: 0, CmdMsg: 1, SensorsMsg: 2}
+
 
 def encode(msg: Any) -> bytes:
     """msgpack bytes of `msg`: a map with "v" (SCHEMA_VERSION), "type" and the fields.
@@ -716,6 +727,16 @@ def decode(cls: type[T], data: bytes | bytearray | memoryview) -> T:
     Raises DecodeError (naming the message type and field) for any malformed payload, and
     TypeError only when `cls` is not a message class (a programming error).
     """
+    which = _COMPILED.get(cls)
+    if which is not None and type(data) is bytes:
+        msg = _KERNEL.decode(which, data)
+        if msg is not None:
+            return msg
+    return decode_python(cls, data)
+
+
+def decode_python(cls: type[T], data: bytes | bytearray | memoryview) -> T:
+    """`decode` without the compiled decoders: the judge of everything they decline."""
     try:
         name, _, dec = _CODECS[cls]
     except (KeyError, TypeError):

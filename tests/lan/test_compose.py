@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from launcher import secure
+from sim_world.world import KERNELS
 from tests.lan.compose import (
     ComposeRun,
     depends_on,
@@ -147,7 +148,7 @@ def test_dockerfile_installs_the_project() -> None:
         assert re.search(rf"^COPY {pkg} \./{pkg}$", text, re.MULTILINE), f"COPY of {pkg}"
     assert "pyproject.toml" in text
     assert re.search(r"^COPY .*\bsetup\.py\b", text, re.MULTILINE)  # the C kernels
-    for ext in ("sim_world._lidar_kernel", "agents._avoidance_kernel", "swarm._perception_kernel"):
+    for ext in KERNELS:
         assert ext in text, f"the image checks that {ext} was built"
     assert project["project"]["scripts"]["swarm"] == "launcher.cli:main"
 

@@ -11,6 +11,7 @@ import pytest
 
 import agents.avoidance
 import sim_world.lidar
+import swarm.messages
 import swarm.perception
 from sim_world.lidar import LidarScene
 from sim_world.world import KERNELS, missing_kernels
@@ -19,6 +20,7 @@ USERS = {
     "sim_world._lidar_kernel": sim_world.lidar,
     "agents._avoidance_kernel": agents.avoidance,
     "swarm._perception_kernel": swarm.perception,
+    "swarm._wire_kernel": swarm.messages,
 }
 
 
