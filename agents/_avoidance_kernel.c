@@ -49,7 +49,70 @@ done:
     return result;
 }
 
+/* `agents.avoidance.command_clearance` compiled: the command's own arc (v, w) held over
+ * `times` (as `_one_arc` rolls it out), a scan's hits nearer than `bound` as robot-frame
+ * points (range * beam unit vector), those within `reach` of the robot (|p|^2 < reach_sq),
+ * and the smallest distance from the arc to any of them; inf if none. The numpy code's
+ * arithmetic, step for step; sin and cos are the C library's, which numpy's float64 ufuncs
+ * call too on this platform (tests/agents/test_avoidance.py holds them to one another). */
+#define MAX_ARC_STEPS 256
+
+static PyObject *command_clearance(PyObject *self, PyObject *args) {
+    Py_buffer range_b, unit_b, time_b;
+    Py_ssize_t itemsize;
+    double bound, reach_sq, v, w;
+    if (!PyArg_ParseTuple(args, "y*ny*ddddy*", &range_b, &itemsize, &unit_b, &bound,
+                          &reach_sq, &v, &w, &time_b))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t beams = itemsize > 0 ? range_b.len / itemsize : -1;
+    Py_ssize_t t_steps = time_b.len / 8;
+    if ((itemsize != 4 && itemsize != 8) || range_b.len % itemsize ||
+        unit_b.len != 16 * beams || time_b.len % 8 || t_steps > MAX_ARC_STEPS) {
+        PyErr_Format(PyExc_ValueError,
+                     "command_clearance: %zd bytes of ranges of %zd bytes each, %zd bytes of "
+                     "unit vectors (16 a beam), %zd bytes of times (8 a step, at most %d)",
+                     range_b.len, itemsize, unit_b.len, time_b.len, MAX_ARC_STEPS);
+        goto done;
+    }
+    const double *u = unit_b.buf, *times = time_b.buf;
+    double arc[2 * MAX_ARC_STEPS];
+    for (Py_ssize_t t = 0; t < t_steps; t++) {
+        if (fabs(w) < 1e-9) {
+            arc[2 * t] = v * times[t];
+            arc[2 * t + 1] = 0.0;
+        } else {
+            double th = w * times[t];
+            arc[2 * t] = v * sin(th) / w;
+            arc[2 * t + 1] = v * (1.0 - cos(th)) / w;
+        }
+    }
+    double best = INFINITY;
+    for (Py_ssize_t i = 0; i < beams; i++) {
+        double r = itemsize == 4 ? (double)((const float *)range_b.buf)[i]
+                                 : ((const double *)range_b.buf)[i];
+        if (!(r < bound)) continue;
+        double px = r * u[2 * i], py = r * u[2 * i + 1];
+        if (!(px * px + py * py < reach_sq)) continue;
+        for (Py_ssize_t t = 0; t < t_steps; t++) {
+            double dx = arc[2 * t] - px, dy = arc[2 * t + 1] - py;
+            double d2 = dx * dx + dy * dy;
+            if (d2 < best) best = d2;
+        }
+    }
+    result = PyFloat_FromDouble(sqrt(best));
+done:
+    PyBuffer_Release(&range_b);
+    PyBuffer_Release(&unit_b);
+    PyBuffer_Release(&time_b);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"command_clearance", command_clearance, METH_VARARGS,
+     "command_clearance(ranges, itemsize, units, bound, reach_sq, v, w, times): the smallest "
+     "distance from the arc of (v, w) at `times` to the scan's hits nearer than bound whose "
+     "points lie within sqrt(reach_sq); inf if none."},
     {"clearance_along", clearance_along, METH_VARARGS,
      "clearance_along(out, paths, points, k, t): into out[k] the smallest distance from path "
      "k's t points (K, T, 2) to any of the points (P, 2); inf without points."},

@@ -105,6 +105,45 @@ def clearance_along(paths: NDArray, points: NDArray, compiled: bool = True) -> N
     return np.sqrt(dx.reshape(k, -1).min(axis=1))
 
 
+def command_clearance(
+    ranges: NDArray,
+    units: NDArray[np.float64],
+    bound: float,
+    cmd: Twist,
+    p: AvoidanceParams,
+    compiled: bool = True,
+) -> float:
+    """[m] Clearance of the command's own arc from the scan's hits: those nearer than `bound`
+    as points (range * beam unit vector, `units` (beams, 2)) within `reach_m` of the robot,
+    as `avoid` takes them; inf if there are none.
+
+    In C (agents/_avoidance_kernel.c) where built and `compiled`, else numpy: the same
+    doubles. A follower's command keeps clear on most ticks, and this is then all `avoid`
+    would have done, in one call instead of some twenty numpy calls (see `RobotBrain._safe`).
+    """
+    reach = reach_m(p)
+    if compiled and _KERNEL is not None:
+        r = np.ascontiguousarray(ranges)
+        if r.dtype not in (np.float32, np.float64):
+            r = r.astype(float)
+        u = np.ascontiguousarray(units, dtype=float)
+        times = _rollout_times(float(p.horizon_s), int(p.steps))
+        v, w = float(cmd.v), float(cmd.omega)
+        return _KERNEL.command_clearance(r, r.itemsize, u, bound, reach * reach, v, w, times)
+    nominal = _one_arc(float(cmd.v), float(cmd.omega), p.horizon_s, p.steps)
+    r = np.asarray(ranges, dtype=float)
+    hit = r < bound
+    pts = r[hit, None] * units[hit]
+    sq = np.einsum("pi,pi->p", pts, pts)
+    pts = pts[sq < reach * reach]
+    return float(clearance_along(nominal, pts, compiled=False)[0])
+
+
+def keeps_clear(clearance_m: float, p: AvoidanceParams) -> bool:
+    """Whether a command whose arc has `clearance_m` passes `avoid` unchanged."""
+    return clearance_m >= p.body_radius_m + p.margin_m + ACCEPT_MARGIN_M
+
+
 def avoid(
     cmd: Twist,
     goal_robot: NDArray[np.float64] | None,
@@ -132,7 +171,7 @@ def avoid(
     nominal = _one_arc(float(cmd.v), float(cmd.omega), p.horizon_s, p.steps)
     # The command is taken as it is only with some room to spare: a command that grazes the
     # limit would flip-flop with the detour chosen next tick (a livelock beside a neighbour).
-    if clearance_along(nominal, pts)[0] >= need + ACCEPT_MARGIN_M:
+    if keeps_clear(float(clearance_along(nominal, pts)[0]), p):
         return cmd, False
     now_clear = float(np.sqrt(sq.min()))
     vs = np.repeat(_V_FRACTIONS * max(cmd.v, 0.3 * p.v_max), p.omega_samples)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from agents.avoidance import AvoidanceParams, avoid, reach_m
+from agents.avoidance import AvoidanceParams, avoid, command_clearance, keeps_clear, reach_m
 from swarm.control import (
     ControlGains,
     Limits,
@@ -693,11 +693,17 @@ class RobotBrain:
     # -- safety --------------------------------------------------------------------------------
     def _safe(self, cmd: Twist, goal_robot, sensors: SensorsMsg) -> Twist:
         spec = self.mission.robot.lidar
-        ranges = np.asarray(sensors.ranges, dtype=float)
         # Only the hits within the avoidance's reach can matter, so only those become points
         # (by a hair more: `avoid` applies the exact bound to each point's norm).
-        hit = ranges < min(spec.range_m - 1e-6, reach_m(self.avoid_params) * (1.0 + 1e-9))
-        pts = ranges[hit, None] * spec.unit_vectors()[hit]
+        bound = min(spec.range_m - 1e-6, reach_m(self.avoid_params) * (1.0 + 1e-9))
+        units = spec.unit_vectors()
+        clearance = command_clearance(sensors.ranges, units, bound, cmd, self.avoid_params)
+        if keeps_clear(clearance, self.avoid_params):  # what `avoid` would say, in one call
+            self._escape_sign = 0.0
+            return cmd
+        ranges = np.asarray(sensors.ranges, dtype=float)
+        hit = ranges < bound
+        pts = ranges[hit, None] * units[hit]
         goal = None if goal_robot is None else np.asarray(goal_robot)
         safe, changed = avoid(cmd, goal, pts, self.avoid_params, self._escape_sign)
         wedged = changed and safe.v == 0.0 and safe.omega != 0.0

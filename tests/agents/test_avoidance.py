@@ -16,6 +16,8 @@ from agents.avoidance import (
     arc_rollout,
     avoid,
     clearance_along,
+    command_clearance,
+    keeps_clear,
     reach_m,
 )
 from swarm.kinematics import Twist
@@ -114,6 +116,77 @@ def test_hits_beyond_the_reach_never_change_the_twist(cmd, goal, polar, escape):
     assert avoid(Twist(*cmd), g, pts[near], PARAMS, escape) == avoid(
         Twist(*cmd), g, pts, PARAMS, escape
     )
+
+
+scans = st.integers(1, 90).flatmap(
+    lambda beams: st.tuples(
+        st.lists(st.floats(0.0, 6.0, width=32), min_size=beams, max_size=beams),
+        st.floats(0.0, 2 * math.pi, exclude_min=True),
+    )
+)
+
+
+def _scan(ranges: list[float], fov: float, dtype: type) -> tuple[np.ndarray, np.ndarray]:
+    a = np.linspace(-fov / 2, fov / 2, len(ranges))
+    return np.array(ranges, dtype=dtype), np.column_stack([np.cos(a), np.sin(a)])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    scan=scans,
+    dtype=st.sampled_from([np.float32, np.float64]),
+    cmd=st.tuples(st.floats(-0.5, 0.5), st.floats(-2.0, 2.0)),
+    bound=st.floats(0.0, 7.0),
+    escape=st.sampled_from([0.0, 1.0, -1.0]),
+)
+def test_the_command_clearance_is_what_avoid_decides_a_clear_command_by(
+    scan, dtype, cmd, bound, escape
+):
+    """The brain's one-call check of its command: kernel and numpy give the same double, and
+    where it says the command keeps clear, `avoid` on the same points keeps it unchanged."""
+    ranges, units = _scan(*scan, dtype)
+    twist = Twist(*cmd)
+    got = command_clearance(ranges, units, bound, twist, PARAMS)
+    assert got == command_clearance(ranges, units, bound, twist, PARAMS, compiled=False)
+    r = ranges.astype(float)
+    pts = r[r < bound, None] * units[r < bound]
+    if keeps_clear(got, PARAMS):
+        assert avoid(twist, None, pts, PARAMS, escape) == (twist, False)
+    else:
+        assert avoid(twist, None, pts, PARAMS, escape)[1] is True
+    want = min(
+        (
+            math.dist(q, p)
+            for q in _one_arc(*cmd, 1.5, 8)[0]
+            for p in pts
+            if math.hypot(*p) < reach_m(PARAMS)
+        ),
+        default=math.inf,
+    )
+    assert got == pytest.approx(want, abs=1e-9)
+
+
+@needs_kernel
+def test_the_command_clearance_kernel_rejects_buffers_of_the_wrong_size():
+    times = np.linspace(0.1, 1.5, 8)
+    kernel = avoidance_mod._KERNEL
+    with pytest.raises(ValueError, match="command_clearance"):  # 3 ranges, 4 unit vectors
+        kernel.command_clearance(np.ones(3, np.float32), 4, np.ones((4, 2)), 1, 1, 0, 0, times)
+    with pytest.raises(ValueError, match="command_clearance"):  # no such float
+        kernel.command_clearance(np.ones(3, np.float32), 2, np.ones((3, 2)), 1, 1, 0, 0, times)
+    with pytest.raises(ValueError, match="at most 256"):
+        kernel.command_clearance(np.ones(3), 8, np.ones((3, 2)), 1, 1, 0, 0, np.ones(257))
+
+
+@needs_kernel
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=64))
+def test_numpy_sin_and_cos_are_the_c_librarys_here(xs):
+    """The command's arc is rolled out in C with the C library's sin and cos; numpy's float64
+    ufuncs must give the same doubles for the kernel to match the numpy code bit for bit."""
+    x = np.array(xs)
+    assert np.sin(x).tolist() == [math.sin(v) for v in xs]
+    assert np.cos(x).tolist() == [math.cos(v) for v in xs]
 
 
 def _wall_facing(side: float, gap_m: float) -> np.ndarray:
