@@ -55,8 +55,9 @@ class FormationMatrix:
             raise FormationError("formation matrix: needs at least one column")
         for j in range(n):
             values = (self.nrids[j], self.leaders[j], self.distances[j], self.bearings[j])
-            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-                raise FormationError(f"formation matrix column {j}: non-finite value {values}")
+            for v in values:  # a loop, not all() of a generator: ~2x cheaper for 4 values
+                if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                    raise FormationError(f"formation matrix column {j}: non-finite value {values}")
             if self.nrids[j] < 1:
                 raise FormationError(
                     f"formation matrix column {j}: nRID must be >= 1, got {self.nrids[j]}"
@@ -95,8 +96,11 @@ class FormationMatrix:
                     f"got {self.distances[j]}"
                 )
         # Composition down the tree also detects cycles: a column never reached from the root.
-        slots = np.full((n, 2), np.nan)
-        slots[roots[0]] = 0.0
+        # In plain floats (the same roundings as numpy's elementwise ones): the leader builds
+        # a few matrices a tick (scaled, relabelled) and numpy's fixed cost per small array
+        # was most of each construction.
+        xy: list[tuple[float, float] | None] = [None] * n
+        xy[roots[0]] = (0.0, 0.0)
         done = {roots[0]}
         frontier = [roots[0]]
         children: dict[int, list[int]] = {}
@@ -105,12 +109,13 @@ class FormationMatrix:
                 children.setdefault(seen[self.leaders[j]], []).append(j)
         while frontier:
             p = frontier.pop()
+            px, py = xy[p]  # type: ignore[misc]
             for c in children.get(p, []):
-                slots[c] = slots[p] + self.distances[c] * np.array(
-                    [math.cos(self.bearings[c]), math.sin(self.bearings[c])]
-                )
+                d, a = float(self.distances[c]), float(self.bearings[c])
+                xy[c] = (px + d * math.cos(a), py + d * math.sin(a))
                 done.add(c)
                 frontier.append(c)
+        slots = np.array([(math.nan, math.nan) if q is None else q for q in xy], dtype=float)
         if len(done) != n:
             bad = min(j for j in range(n) if j not in done)
             raise FormationError(
@@ -127,7 +132,8 @@ class FormationMatrix:
             )
         object.__setattr__(self, "_slots", slots)
         object.__setattr__(self, "_min_gap", gap)
-        object.__setattr__(self, "_spread", float(slots[:, 1].max() - slots[:, 1].min()))
+        ys = [q[1] for q in xy if q is not None]  # all of them: the tree is whole
+        object.__setattr__(self, "_spread", float(max(ys) - min(ys)))
         slots.setflags(write=False)
 
     # -- construction ---------------------------------------------------------------------
@@ -273,15 +279,23 @@ def formation_width(matrix: FormationMatrix, robot_width_m: float) -> float:
     return lateral_spread(matrix) + robot_width_m
 
 
+@functools.lru_cache(maxsize=64)
+def _lower_triangle(n: int) -> NDArray[np.bool_]:
+    """(n, n) mask of the diagonal and below, read-only (shared)."""
+    mask = np.tri(n, dtype=bool)
+    mask.setflags(write=False)
+    return mask
+
+
 def _closest_pair(slots: NDArray[np.float64]) -> tuple[int, int, float]:
     """(row, row, distance [m]) of the two closest of `slots` (n, 2); (-1, -1, inf) below two."""
     n = len(slots)
     if n < 2:
         return -1, -1, math.inf
     d = np.hypot(slots[:, None, 0] - slots[None, :, 0], slots[:, None, 1] - slots[None, :, 1])
-    d[np.tril_indices(n)] = np.inf
-    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
-    return int(a), int(b), float(d[a, b])
+    d[_lower_triangle(n)] = np.inf
+    a, b = divmod(int(np.argmin(d)), n)
+    return a, b, float(d[a, b])
 
 
 def min_slot_distance(matrix: FormationMatrix) -> float:
