@@ -1,6 +1,6 @@
-/* The decoders of the three messages every tick carries (PoseMsg, CmdMsg, SensorsMsg),
- * compiled: `swarm.messages.decode` asks here first and runs its own Python decoder on
- * whatever this declines.
+/* The codec of the three messages every tick carries (PoseMsg, CmdMsg, SensorsMsg),
+ * compiled: `swarm.messages.decode` and `encode` ask here first and run their own Python
+ * code on whatever this declines.
  *
  * A tick decodes ~25 of these messages over the processes of a mission, each through a
  * msgpack map, a dozen validating calls and a frozen dataclass's __init__: ~6 us warm, and
@@ -14,6 +14,11 @@
  * real goes, a bad value, another encoding) returns None and the Python decoder decides,
  * raising the DecodeError that names the field. So what this accepts, the Python decoder
  * accepts too, to the same message (tests/unit/test_wire_kernel.py holds it to that).
+ *
+ * The encoder writes the bytes msgpack.packb writes for the map `encode` builds (the same
+ * fields in the same order, each value in the same format: the smallest int format, float64,
+ * fixstr keys); a field of another type than the message's (a numpy int, a scan that is not
+ * 1-D little-endian float32...) it leaves to the Python encoder, which converts it.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -312,6 +317,172 @@ static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
                       PyBytes_GET_SIZE(args[1]));
 }
 
+/* -- encoding ------------------------------------------------------------------------------ */
+
+typedef struct {
+    char *buf;
+    Py_ssize_t len, cap;
+} writer_t;
+
+static int grow(writer_t *w, Py_ssize_t more) {
+    if (w->len + more <= w->cap) return 1;
+    Py_ssize_t cap = (w->len + more) * 2;
+    char *buf = PyMem_Realloc(w->buf, cap);
+    if (buf == NULL) {
+        PyErr_NoMemory();
+        return 0;
+    }
+    w->buf = buf;
+    w->cap = cap;
+    return 1;
+}
+
+static int put(writer_t *w, const void *p, Py_ssize_t n) {
+    if (!grow(w, n)) return 0;
+    memcpy(w->buf + w->len, p, n);
+    w->len += n;
+    return 1;
+}
+
+static int put_be(writer_t *w, uint8_t code, uint64_t v, int width) {
+    uint8_t b[9] = {code};
+    for (int i = 0; i < width; i++) b[1 + i] = (uint8_t)(v >> (8 * (width - 1 - i)));
+    return put(w, b, 1 + width);
+}
+
+/* An int as msgpack-python packs it: the smallest of its formats, unsigned ones for >= 0. */
+static int put_int(writer_t *w, int64_t d) {
+    if (d < -(1LL << 5)) {
+        if (d < -(1LL << 15)) {
+            if (d < -(1LL << 31)) return put_be(w, 0xd3, (uint64_t)d, 8);
+            return put_be(w, 0xd2, (uint64_t)(uint32_t)(int32_t)d, 4);
+        }
+        if (d < -(1LL << 7)) return put_be(w, 0xd1, (uint64_t)(uint16_t)(int16_t)d, 2);
+        return put_be(w, 0xd0, (uint64_t)(uint8_t)(int8_t)d, 1);
+    }
+    if (d < (1LL << 7)) {
+        uint8_t b = (uint8_t)(int8_t)d; /* positive or negative fixint */
+        return put(w, &b, 1);
+    }
+    if (d < (1LL << 16)) {
+        if (d < (1LL << 8)) return put_be(w, 0xcc, (uint64_t)d, 1);
+        return put_be(w, 0xcd, (uint64_t)d, 2);
+    }
+    if (d < (1LL << 32)) return put_be(w, 0xce, (uint64_t)d, 4);
+    return put_be(w, 0xcf, (uint64_t)d, 8);
+}
+
+static int put_str(writer_t *w, const char *s, Py_ssize_t n) {
+    int ok;
+    if (n < 32) {
+        uint8_t b = (uint8_t)(0xa0 | n);
+        ok = put(w, &b, 1);
+    } else if (n < 256) {
+        ok = put_be(w, 0xd9, (uint64_t)n, 1);
+    } else if (n < 65536) {
+        ok = put_be(w, 0xda, (uint64_t)n, 2);
+    } else {
+        ok = put_be(w, 0xdb, (uint64_t)n, 4);
+    }
+    return ok && put(w, s, n);
+}
+
+static int put_bin(writer_t *w, const void *s, Py_ssize_t n) {
+    int ok = n < 256 ? put_be(w, 0xc4, (uint64_t)n, 1)
+             : n < 65536 ? put_be(w, 0xc5, (uint64_t)n, 2)
+                         : put_be(w, 0xc6, (uint64_t)n, 4);
+    return ok && put(w, s, n);
+}
+
+/* 1 if `v` was written, 0 to decline (the Python encoder decides), -1 on an error. */
+static int put_value(writer_t *w, const field_t *f, PyObject *v) {
+    switch (f->kind) {
+        case F_INT: {
+            if (!PyLong_Check(v)) return 0; /* a numpy int, a float...: int() of it in Python */
+            int overflow;
+            long long d = PyLong_AsLongLongAndOverflow(v, &overflow);
+            if (overflow || (d == -1 && PyErr_Occurred())) {
+                PyErr_Clear();
+                return 0;
+            }
+            return put_int(w, d) ? 1 : -1;
+        }
+        case F_REAL: {
+            if (!PyFloat_Check(v)) return 0;
+            double d = PyFloat_AS_DOUBLE(v);
+            uint64_t u;
+            memcpy(&u, &d, 8);
+            return put_be(w, 0xcb, u, 8) ? 1 : -1;
+        }
+        case F_ROLE: {
+            if (!PyUnicode_CheckExact(v)) return 0;
+            Py_ssize_t n;
+            const char *s = PyUnicode_AsUTF8AndSize(v, &n);
+            if (s == NULL) {
+                PyErr_Clear();
+                return 0;
+            }
+            return put_str(w, s, n) ? 1 : -1;
+        }
+        case F_RANGES: {
+            Py_buffer b;
+            if (PyObject_GetBuffer(v, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+                PyErr_Clear();
+                return 0;
+            }
+            int little = 1;
+            little = *(char *)&little;
+            int ok = b.ndim == 1 && b.itemsize == 4 && b.format != NULL &&
+                     (strcmp(b.format, "<f") == 0 || (little && strcmp(b.format, "f") == 0));
+            int r = ok ? (put_bin(w, b.buf, b.len) ? 1 : -1) : 0;
+            PyBuffer_Release(&b);
+            return r;
+        }
+    }
+    return 0;
+}
+
+static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2 || !PyLong_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "encode(which: int, msg)");
+        return NULL;
+    }
+    long which = PyLong_AsLong(args[0]);
+    if (which < 0 || which > 2) {
+        PyErr_SetString(PyExc_ValueError, "encode: which is 0 (pose), 1 (cmd) or 2 (sensors)");
+        return NULL;
+    }
+    message_t *m = &messages[which];
+    if (m->cls == NULL || Py_TYPE(args[1]) != (PyTypeObject *)m->cls) {
+        PyErr_SetString(PyExc_TypeError, "encode: not the bound message class");
+        return NULL;
+    }
+    writer_t w = {NULL, 0, 0};
+    PyObject *result = NULL;
+    uint8_t head = (uint8_t)(0x80 | (m->n_fields + 2)); /* the fields, "v" and "type" */
+    if (!put(&w, &head, 1)) goto done;
+    for (int i = 0; i < m->n_fields; i++) {
+        const field_t *f = &m->fields[i];
+        PyObject *v = PyObject_GetAttr(args[1], m->attrs[i]);
+        if (v == NULL) goto done;
+        int r = put_str(&w, f->key, (Py_ssize_t)strlen(f->key)) ? put_value(&w, f, v) : -1;
+        Py_DECREF(v);
+        if (r < 0) goto done;
+        if (r == 0) {
+            result = Py_None;
+            Py_INCREF(result);
+            goto done;
+        }
+    }
+    if (!put_str(&w, "v", 1) || !put_int(&w, 1) || !put_str(&w, "type", 4) ||
+        !put_str(&w, m->type_name, (Py_ssize_t)strlen(m->type_name)))
+        goto done;
+    result = PyBytes_FromStringAndSize(w.buf, w.len);
+done:
+    PyMem_Free(w.buf);
+    return result;
+}
+
 static PyObject *bind(PyObject *self, PyObject *args) {
     PyObject *pose, *cmd, *sensors, *from;
     if (!PyArg_ParseTuple(args, "O!O!O!O", &PyType_Type, &pose, &PyType_Type, &cmd,
@@ -331,6 +502,9 @@ static PyMethodDef methods[] = {
     {"decode", (PyCFunction)(void (*)(void))decode, METH_FASTCALL,
      "decode(which, data): the PoseMsg (0), CmdMsg (1) or SensorsMsg (2) in `data`, or None "
      "where the Python decoder must decide."},
+    {"encode", (PyCFunction)(void (*)(void))encode, METH_FASTCALL,
+     "encode(which, msg): the msgpack bytes `swarm.messages.encode` writes for a PoseMsg (0), "
+     "CmdMsg (1) or SensorsMsg (2), or None where it must (a field of another type)."},
     {"bind", bind, METH_VARARGS,
      "bind(PoseMsg, CmdMsg, SensorsMsg, ranges_from): the classes to build, and the callable "
      "that makes a scan's array from its bytes."},
@@ -340,7 +514,7 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "_wire_kernel",
-    .m_doc = "Compiled decoders of the per-tick messages (swarm.messages).",
+    .m_doc = "Compiled codec of the per-tick messages (swarm.messages).",
     .m_size = -1,
     .m_methods = methods,
 };

@@ -694,12 +694,13 @@ _CODECS: dict[type, tuple[str, Callable[[Any], dict], Callable[[dict], Any]]] = 
 
 MESSAGE_TYPES: tuple[type, ...] = tuple(_CODECS)
 
-try:  # the per-tick messages' decoders compiled (swarm/_wire_kernel.c), where the install built it
+try:  # the per-tick messages' codec compiled (swarm/_wire_kernel.c), where the install built it
     from swarm import _wire_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
 except ImportError:  # no C compiler at install time: the Python decoders alone
     _KERNEL = None
-# Which of them `_KERNEL.decode` takes. It accepts only payloads the Python decoder accepts,
-# to the same message, and leaves everything else (None) to it (tests/unit/test_wire_kernel.py).
+# Which of them `_KERNEL.decode` and `_KERNEL.encode` take. The decoder accepts only payloads
+# the Python decoder accepts, to the same message, the encoder writes the Python encoder's
+# bytes, and each leaves everything else (None) to Python (tests/unit/test_wire_kernel.py).
 _COMPILED: dict[type, int] = {}
 if _KERNEL is not None:
     _KERNEL.bind(PoseMsg, CmdMsg, SensorsMsg, functools.partial(np.frombuffer, dtype="<f4"))
@@ -711,6 +712,16 @@ def encode(msg: Any) -> bytes:
 
     Raises TypeError for an object that is not a message; encoding does not validate values.
     """
+    which = _COMPILED.get(type(msg))
+    if which is not None:
+        data = _KERNEL.encode(which, msg)
+        if data is not None:
+            return data
+    return encode_python(msg)
+
+
+def encode_python(msg: Any) -> bytes:
+    """`encode` without the compiled encoders: the same bytes (tests/unit/test_wire_kernel.py)."""
     try:
         name, enc, _ = _CODECS[type(msg)]
     except KeyError:

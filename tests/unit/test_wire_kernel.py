@@ -1,8 +1,9 @@
-"""The compiled decoders (swarm/_wire_kernel.c) against the Python ones, their judge.
+"""The compiled codec (swarm/_wire_kernel.c) against the Python one, its judge.
 
 What the kernel accepts, the Python decoder must accept too, to the same message bit for bit;
 what our encoder writes, the kernel must accept (or it saves nothing). Everything else it
 declines (None), and `decode` then gives the Python decoder's answer, DecodeError included.
+The kernel's encoder writes the Python encoder's bytes, or declines.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from swarm.messages import (
     decode,
     decode_python,
     encode,
+    encode_python,
 )
 from tests.unit.test_messages import EXAMPLES, as_map, cmds, junk, mutate, poses, sensors
 
@@ -272,3 +274,72 @@ def test_the_kernel_refuses_wrong_arguments_loudly() -> None:
         KERNEL.decode(0, bytearray(encode(EXAMPLES[PoseMsg])))
     with pytest.raises(ValueError):
         KERNEL.decode(3, encode(EXAMPLES[PoseMsg]))
+
+
+# -- the encoder ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.__name__)
+@FAST
+@given(data=st.data())
+def test_the_kernel_encodes_every_message_to_the_python_encoders_bytes(cls, data) -> None:
+    msg = data.draw(VALID[cls])
+    raw = KERNEL.encode(WHICH[cls], msg)
+    assert raw is not None, "the kernel declined a message of the declared field types"
+    assert raw == encode_python(msg)
+    assert encode(msg) == raw
+
+
+def _odd(draw: st.DrawFn, v: Any) -> Any:
+    """`v` as another type the Python encoder converts (or refuses)."""
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        return draw(
+            st.sampled_from(
+                [np.int64(v) if -(2**63) <= v < 2**63 else v, v + 2**64, float(v) + 0.5, True]
+            )
+        )
+    if isinstance(v, float):
+        return draw(st.sampled_from([np.float64(v), int(v) if math.isfinite(v) else v]))
+    if isinstance(v, np.ndarray):
+        return draw(
+            st.sampled_from(
+                [v.astype(">f4"), v.astype(np.float64), v[::2], v.reshape(1, -1), list(v)]
+            )
+        )
+    if isinstance(v, str):
+        return draw(st.sampled_from([v + "\u00e9", "\ud800", b"leader"]))
+    return v
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.__name__)
+@FAST
+@given(data=st.data())
+def test_fields_of_other_types_are_encoded_as_python_does_or_left_to_it(cls, data) -> None:
+    """A numpy scalar, an int beyond int64, a float in an int field, a float64 or strided or
+    2-D scan, a non-ASCII or unencodable role: the kernel writes Python's bytes or declines,
+    and `encode` then does what the Python encoder does, exception included."""
+    msg = data.draw(VALID[cls])
+    names = list(vars(msg))
+    for name in data.draw(st.lists(st.sampled_from(names), min_size=1, max_size=3, unique=True)):
+        object.__setattr__(msg, name, _odd(data.draw, getattr(msg, name)))
+    try:
+        want: Any = encode_python(msg)
+    except Exception as err:  # whatever Python raises, encode must raise too
+        want = err
+    raw = KERNEL.encode(WHICH[cls], msg)
+    if isinstance(want, Exception):
+        assert raw is None
+        with pytest.raises(type(want)):
+            encode(msg)
+    else:
+        assert raw is None or raw == want
+        assert encode(msg) == want
+
+
+def test_the_encoder_refuses_another_class_loudly() -> None:
+    with pytest.raises(TypeError):
+        KERNEL.encode(WHICH[PoseMsg], EXAMPLES[CmdMsg])
+    with pytest.raises(TypeError):
+        encode(object())
