@@ -28,14 +28,22 @@ def slot_targets(
     matrix: FormationMatrix, leader_pose: np.ndarray, nrids: list[int]
 ) -> dict[int, np.ndarray]:
     """World position of each robot's slot given the formation leader's true pose (eq. 13)."""
+    chosen, xy = _slot_positions(matrix, leader_pose, nrids)
+    return dict(zip(chosen, xy, strict=True))
+
+
+def _slot_positions(
+    matrix: FormationMatrix, leader_pose: np.ndarray, nrids: list[int]
+) -> tuple[list[int], np.ndarray]:
+    """`slot_targets` as (the followers of `nrids` in the matrix, their slots (k, 2))."""
     root = matrix.root
     pose = Pose2D(float(leader_pose[0]), float(leader_pose[1]), float(leader_pose[2]))
     members = set(matrix.nrids)
     chosen = [n for n in nrids if n in members and n != root]
     if not chosen:
-        return {}
+        return [], np.empty((0, 2))
     offsets = np.array([matrix.slot(n) for n in chosen]) - matrix.slot(root)
-    return dict(zip(chosen, robot_to_world(pose, offsets), strict=True))  # one transform
+    return chosen, robot_to_world(pose, offsets)  # one transform
 
 
 class RunRecorder:
@@ -155,12 +163,14 @@ class RunRecorder:
             if formation.sigma == -1:
                 self._blocked_reason = formation.reason
             if formation.leader in self.index:
-                targets = slot_targets(
+                chosen, targets = _slot_positions(
                     formation.matrix, sim.poses[self.index[formation.leader]], sorted(live)
                 )
-                for nrid, target in targets.items():
-                    e = float(np.hypot(*(sim.poses[self.index[nrid], :2] - target)))
-                    err[self.index[nrid]] = e
+                rows = [self.index[n] for n in chosen]
+                d = sim.poses[rows, :2] - targets  # every follower's error in one hypot
+                errors = np.hypot(d[:, 0], d[:, 1]).tolist()
+                for nrid, row, e in zip(chosen, rows, errors, strict=True):
+                    err[row] = e
                     self.err_max[nrid] = max(self.err_max.get(nrid, 0.0), e)
                     self.err_final[nrid] = e
         self.times.append(sim.t)
