@@ -1,6 +1,6 @@
 """The compiled parts: the lidar's narrow phase (sim_world/_lidar_kernel.c), the avoidance's
 clearance (agents/_avoidance_kernel.c), the front of the leader's passage measurement
-(swarm/_perception_kernel.c) and the decoders of the per-tick messages (swarm/_wire_kernel.c).
+(swarm/_perception_kernel.c) and the codec of the per-tick messages (swarm/_wire_kernel.c).
 
 Optional: where no C compiler is found the install goes on without them and the same code
 runs in numpy, to the same results (docs/decisions.md, "The lidar's narrow phase in C").
