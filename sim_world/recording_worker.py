@@ -19,6 +19,12 @@ handed over at the next tick; beyond MAX_PENDING_BYTES, ticks are left out of th
 counted (`dropped_ticks`, in the report's timing). `close` hands over the rest, with the
 outcome, and waits for the child to finish the file.
 
+The child says when it is ready (one byte on its stdout, once it has imported what it needs
+and read the opening frame), and the world waits for that before its first tick
+(`wait_ready`): started at the same moment as the robots, its start-up ran alongside the
+first hundred ticks and doubled their round trip (docs/decisions.md, "The recording's helper
+is ready before the first tick").
+
 The child runs in a session of its own and ignores SIGINT and SIGTERM: it ends when its input
 ends. A world stopped by a signal (`swarm up` signals the world's whole process group) still
 closes the recording properly, and a world killed outright still leaves everything it wrote to
@@ -32,6 +38,7 @@ import importlib.util
 import logging
 import os
 import pickle
+import select
 import signal
 import struct
 import subprocess
@@ -51,6 +58,8 @@ from swarm.messages import EventMsg, FormationMsg
 
 log = logging.getLogger("swarm.recording")
 
+READY = b"r"  # what the child writes on its stdout once it can take frames
+READY_TIMEOUT_S = 10.0  # [s] the longest the world waits for it before its first tick
 MAX_PENDING_BYTES = 64 << 20  # frames held for a child that falls behind; beyond, ticks drop
 CLOSE_TIMEOUT_S = 12.0  # [s] for the child to finish the file (`swarm up` waits 15 s in all)
 CLOSE_S_PER_TICK = 0.005  # [s] more per tick sent: a deferred child converts them all at the end
@@ -127,7 +136,7 @@ class RecordingWorker:
         proc = subprocess.Popen(
             [sys.executable, "-m", "sim_world.recording_worker"],
             stdin=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,  # READY, once; nothing else
             close_fds=True,
             start_new_session=True,
         )
@@ -173,6 +182,29 @@ class RecordingWorker:
         )
         self._send(frame)
         self.sent_ticks += 1
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
+        """Wait up to `timeout_s` for the child to be ready (True), or to be gone (False).
+
+        A child that is neither after `timeout_s` is waited for no longer: its frames wait in
+        the pipe, as any frames do."""
+        out = self.proc.stdout
+        if out is None:
+            return False
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            readable, _, _ = select.select([out], [], [], remaining)
+            if readable:
+                ok = os.read(out.fileno(), 1) == READY  # b"": it exited before it was ready
+                out.close()
+                self.proc.stdout = None
+                if not ok:
+                    log.error("recording: the writer exited before it was ready")
+                return ok
+        log.warning("recording: the writer was not ready after %.0f s; the run goes on", timeout_s)
+        out.close()  # its READY, if it comes, finds no reader: it goes on all the same
+        self.proc.stdout = None
+        return False
 
     def close(self, outcome: str | None = None, events: Sequence[EventMsg] = ()) -> None:
         """Send the outcome, end the input, wait for the child to finish the file (idempotent)."""
@@ -272,14 +304,24 @@ def _run_normal() -> None:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
+def _say_ready() -> None:
+    """READY on stdout (the world waits for it), then stdout goes to /dev/null: nothing else
+    may reach a pipe the world no longer reads."""
+    with contextlib.suppress(OSError):  # the world is gone: the input's end will say so
+        os.write(1, READY)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+
+
 def child_main(stream: BinaryIO) -> int:
     """Read frames from `stream` into a `RunRecording` until the input ends."""
     from sim_world.recording import open_recording
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    opening = _read_frame(stream)  # at normal priority: the world waits for READY
     _run_idle()
-    opening = _read_frame(stream)
     if not isinstance(opening, Opening):
         if opening is None:
             return 0  # the world ended before it sent anything
@@ -291,6 +333,7 @@ def child_main(stream: BinaryIO) -> int:
             # Nobody watches live: the frames wait in an anonymous file until the run is over,
             # and rerun is not even imported meanwhile (its threads cost the run too).
             frames = stack.enter_context(tempfile.TemporaryFile(dir=opening.out_dir))
+            _say_ready()
             _spool(stream, frames)
             _run_normal()
         recording = open_recording(
@@ -299,6 +342,8 @@ def child_main(stream: BinaryIO) -> int:
             all_scans=opening.all_scans,
             viewer_url=opening.viewer_url,
         )
+        if opening.viewer_url is not None:
+            _say_ready()  # rerun imported and the viewer connected (or not: then None below)
         if recording is None:
             return 1
         _convert(frames, recording, opening.scenario)

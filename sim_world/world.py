@@ -445,6 +445,10 @@ class WorldProcess:
         sc = self.cfg.scenario
         dt = sc.mission.dt_s
         mode = "realtime" if self.cfg.realtime else "lockstep"
+        if self.recording is not None:
+            # Its start-up (imports, the opening frame) would otherwise share the cores with
+            # the first ticks: the robots are up by now, and it has been starting meanwhile.
+            self.recording.wait_ready()
         scans = self.sim.scan()
         if self.resumed:
             text = f"resumed from the checkpoint at tick {self.sim.tick} (t = {self.sim.t:.1f} s)"

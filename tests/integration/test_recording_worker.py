@@ -136,6 +136,62 @@ def test_a_world_killed_mid_run_leaves_every_tick_it_sent(tmp_path: Path) -> Non
     assert any("the world stopped sending" in r["TextLog:text"][0] for r in log)
 
 
+def test_the_writer_says_when_it_is_ready_and_only_then_runs_idle(tmp_path: Path) -> None:
+    """The world waits for READY before its first tick: by then the child has imported what
+    it needs and read the opening, at normal priority, and has gone idle."""
+    sim, sc = _sim()
+    worker = RecordingWorker.start(sc, tmp_path)
+    assert worker is not None
+    try:
+        assert worker.wait_ready(EVENT_TIMEOUT_S)
+        if sys.platform.startswith("linux"):
+            assert os.sched_getscheduler(worker.proc.pid) == os.SCHED_IDLE
+        assert worker.wait_ready(EVENT_TIMEOUT_S) is False  # once: it says so only once
+        _send_ticks(worker, sim, sc, 5)
+        worker.close("test over")
+    finally:
+        _kill_if_running(worker)
+    assert worker.proc.returncode == 0
+    assert len(_robot_rows(tmp_path / RRD_NAME)) == 5
+
+
+def test_a_writer_that_dies_before_it_is_ready_is_not_waited_for(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    sim, sc = _sim()
+    worker = RecordingWorker.start(sc, tmp_path)
+    assert worker is not None
+    worker.proc.kill()
+    worker.proc.wait()
+    assert worker.wait_ready(EVENT_TIMEOUT_S) is False
+    assert "exited before it was ready" in caplog.text  # its end, not the timeout
+    _send_ticks(worker, sim, sc, 3)  # then as any dead writer: recording off, no exception
+    worker.close("test over")
+    assert "recording is off" in caplog.text
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SIGSTOP semantics")
+def test_a_writer_not_ready_in_time_is_waited_for_no_longer(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    sim, sc = _sim()
+    worker = RecordingWorker.start(sc, tmp_path)
+    assert worker is not None
+    os.kill(worker.proc.pid, signal.SIGSTOP)  # frozen before it could say READY
+    try:
+        assert worker.wait_ready(0.2) is False
+        assert "not ready after" in caplog.text
+        _send_ticks(worker, sim, sc, 5)  # the frames wait in the pipe meanwhile
+    finally:
+        os.kill(worker.proc.pid, signal.SIGCONT)
+    try:
+        worker.close("test over")
+    finally:
+        _kill_if_running(worker)
+    assert worker.proc.returncode == 0
+    assert len(_robot_rows(tmp_path / RRD_NAME)) == 5
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_IDLE is Linux's")
 def test_the_writer_runs_idle_and_outlives_the_stop_signals_of_its_group(tmp_path: Path) -> None:
     sim, sc = _sim()
