@@ -132,6 +132,11 @@ class Planner:
 
 LOWEST_NICE = 19
 STOP_TRACE_AFTER_S = 3.0  # [s] after SIGTERM/SIGINT: every thread's stack to stderr
+# [s] how long a thread waits for the GIL before it asks the holder to let go (CPython's
+# default is 5 ms). The leader's planner holds the GIL for its 0.5-3 ms plan; the next tick's
+# sensors callback then waited up to 5 ms to start (docs/decisions.md, "A robot's threads
+# hand the GIL over within 0.5 ms").
+GIL_SWITCH_S = 0.0005
 
 
 def lowest_priority() -> None:
@@ -732,6 +737,7 @@ class RobotProcess:
 
 
 def run_robot(nrid: int, opts: ZenohOptions, mission_timeout_s: float = 30.0) -> int:
+    sys.setswitchinterval(GIL_SWITCH_S)
     proc = RobotProcess(nrid, opts, mission_timeout_s)
     install_stop_handlers(proc.request_stop)
     return proc.run()

@@ -107,3 +107,32 @@ def test_a_plan_the_tick_waits_for_runs_at_normal_priority_until_the_next() -> N
         release.set()
         planner.close()
     assert seen == [0, 19]
+
+
+def test_a_robot_process_hands_the_gil_over_within_half_a_millisecond(monkeypatch) -> None:
+    """`swarm robot` lowers the GIL's switch interval before anything starts: the planner
+    thread holds the GIL for whole plans, and the next tick's sensors callback waited up to
+    CPython's default 5 ms for it (docs/decisions.md)."""
+    import agents.robot as robot
+
+    seen: dict[str, float] = {}
+
+    class Stub:
+        def __init__(self, *args: object) -> None:
+            seen["interval"] = sys.getswitchinterval()
+
+        def request_stop(self) -> None:
+            pass
+
+        def run(self) -> int:
+            return 0
+
+    before = sys.getswitchinterval()
+    monkeypatch.setattr(robot, "RobotProcess", Stub)
+    monkeypatch.setattr(robot, "install_stop_handlers", lambda stop: None)
+    try:
+        assert robot.run_robot(1, None) == 0  # type: ignore[arg-type]
+    finally:
+        sys.setswitchinterval(before)
+    assert seen["interval"] == pytest.approx(robot.GIL_SWITCH_S)
+    assert robot.GIL_SWITCH_S < 0.005 / 4
