@@ -91,6 +91,52 @@ class TickFrame:
     scans: dict[int, np.ndarray]  # robot index -> ranges (float32), the rows the recording shows
     events: tuple[EventMsg, ...]  # new since the previous frame
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # The arrays as their bytes: pickling a dataclass of numpy arrays cost ~13 µs a
+        # frame warm on the world's core, its bytes and a tuple ~1 µs.
+        poses = np.ascontiguousarray(self.poses, dtype=float)
+        return (
+            _tick_frame,
+            (
+                self.tick,
+                self.t,
+                poses.shape[0],
+                poses.tobytes(),
+                np.ascontiguousarray(self.alive, dtype=bool).tobytes(),
+                self.formation,
+                tuple(self.live),
+                {
+                    i: np.ascontiguousarray(r, dtype=np.float32).tobytes()
+                    for i, r in self.scans.items()
+                },
+                self.events,
+            ),
+        )
+
+
+def _tick_frame(
+    tick: int,
+    t: float,
+    n: int,
+    poses: bytes,
+    alive: bytes,
+    formation: FormationMsg | str | None,
+    live: tuple[int, ...],
+    scans: dict[int, bytes],
+    events: tuple[EventMsg, ...],
+) -> TickFrame:
+    """A `TickFrame` from its pickle (`TickFrame.__reduce__`); its arrays are read-only."""
+    return TickFrame(
+        tick,
+        t,
+        np.frombuffer(poses, dtype=float).reshape(n, 3),
+        np.frombuffer(alive, dtype=bool),
+        formation,
+        frozenset(live),
+        {i: np.frombuffer(b, dtype=np.float32) for i, b in scans.items()},
+        events,
+    )
+
 
 @dataclass(frozen=True)
 class Closing:
@@ -332,7 +378,9 @@ def child_main(stream: BinaryIO) -> int:
         if opening.viewer_url is None:
             # Nobody watches live: the frames wait in an anonymous file until the run is over,
             # and rerun is not even imported meanwhile (its threads cost the run too).
-            frames = stack.enter_context(tempfile.TemporaryFile(dir=opening.out_dir))
+            # Unbuffered: what the pipe gave is in the file at once (a frame is a few hundred
+            # bytes, and a buffer would hold the last dozens until the end).
+            frames = stack.enter_context(tempfile.TemporaryFile(dir=opening.out_dir, buffering=0))
             _say_ready()
             _spool(stream, frames)
             _run_normal()

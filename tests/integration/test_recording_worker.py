@@ -329,3 +329,37 @@ def test_with_a_live_viewer_the_writer_converts_frames_as_they_come(tmp_path: Pa
         _kill_if_running(worker)
     assert worker.proc.returncode == 0
     assert [r["tick"] for r in _robot_rows(tmp_path / RRD_NAME)] == list(range(1, 21))
+
+
+def test_a_tick_frame_crosses_the_pipe_exactly(tmp_path: Path) -> None:
+    """A frame pickles its arrays as their bytes: every value comes back, bit for bit."""
+    from swarm.messages import EventMsg, FormationMsg
+    from tests.unit.test_messages import EXAMPLES
+
+    sim, _ = _sim()
+    result = sim.step()
+    frame = recording_worker.TickFrame(
+        sim.tick,
+        sim.t,
+        sim.poses,
+        sim.alive,
+        EXAMPLES[FormationMsg],
+        frozenset({1, 3}),
+        {0: result.scans[0].astype(np.float32), 2: result.scans[2].astype(np.float32)},
+        (EventMsg(0.1, "world", "collision", "robot 1 hit an obstacle"),),
+    )
+    back = pickle.loads(pickle.dumps(frame, protocol=pickle.HIGHEST_PROTOCOL))
+    assert (back.tick, back.t, back.formation, back.live, back.events) == (
+        frame.tick,
+        frame.t,
+        frame.formation,
+        frame.live,
+        frame.events,
+    )
+    assert back.poses.dtype == np.float64 and back.poses.tobytes() == sim.poses.tobytes()
+    assert back.alive.dtype == np.bool_ and back.alive.tolist() == sim.alive.tolist()
+    assert sorted(back.scans) == [0, 2]
+    for i in (0, 2):
+        assert back.scans[i].dtype == np.float32
+        assert back.scans[i].tobytes() == frame.scans[i].tobytes()
+    assert not back.poses.flags.writeable  # the child only reads them
