@@ -158,16 +158,14 @@ def test_the_writer_says_when_it_is_ready_and_only_then_runs_idle(tmp_path: Path
 def test_a_writer_that_dies_before_it_is_ready_is_not_waited_for(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    sim, sc = _sim()
+    _, sc = _sim()
     worker = RecordingWorker.start(sc, tmp_path)
     assert worker is not None
     worker.proc.kill()
     worker.proc.wait()
     assert worker.wait_ready(EVENT_TIMEOUT_S) is False
     assert "exited before it was ready" in caplog.text  # its end, not the timeout
-    _send_ticks(worker, sim, sc, 3)  # then as any dead writer: recording off, no exception
-    worker.close("test over")
-    assert "recording is off" in caplog.text
+    worker.close("test over")  # from here on, any dead writer (the test below)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SIGSTOP semantics")
