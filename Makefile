@@ -38,4 +38,4 @@ bench: $(STAMP_DEV)
 	$(BIN)/python benchmarks/bench_mission.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis build sim_world/*.so
+	rm -rf $(VENV) runs .pytest_cache .hypothesis build $(wildcard */_*_kernel*.so)

@@ -3,7 +3,8 @@ clearance (agents/_avoidance_kernel.c), the front of the leader's passage measur
 (swarm/_perception_kernel.c) and the codec of the per-tick messages (swarm/_wire_kernel.c).
 
 Optional: where no C compiler is found the install goes on without them and the same code
-runs in numpy, to the same results (docs/decisions.md, "The lidar's narrow phase in C").
+runs in numpy or Python, to the same results (docs/decisions.md, "Three hot kernels in C",
+"A fourth kernel").
 """
 
 from setuptools import Extension, setup

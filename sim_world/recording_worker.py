@@ -237,20 +237,18 @@ class RecordingWorker:
         out = self.proc.stdout
         if out is None:
             return False
-        deadline = time.monotonic() + timeout_s
-        while (remaining := deadline - time.monotonic()) > 0:
-            readable, _, _ = select.select([out], [], [], remaining)
-            if readable:
-                ok = os.read(out.fileno(), 1) == READY  # b"": it exited before it was ready
-                out.close()
-                self.proc.stdout = None
-                if not ok:
-                    log.error("recording: the writer exited before it was ready")
-                return ok
-        log.warning("recording: the writer was not ready after %.0f s; the run goes on", timeout_s)
-        out.close()  # its READY, if it comes, finds no reader: it goes on all the same
+        # Read once either way: a READY that comes later finds no reader, and the child goes
+        # on all the same.
         self.proc.stdout = None
-        return False
+        with out:
+            readable, _, _ = select.select([out], [], [], timeout_s)
+            if not readable:
+                log.warning("recording: the writer was not ready after %.0f s", timeout_s)
+                return False
+            if os.read(out.fileno(), 1) != READY:  # b"": it exited before it was ready
+                log.error("recording: the writer exited before it was ready")
+                return False
+            return True
 
     def close(self, outcome: str | None = None, events: Sequence[EventMsg] = ()) -> None:
         """Send the outcome, end the input, wait for the child to finish the file (idempotent)."""
