@@ -25,7 +25,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
 # certificates without relying on an openssl command in the image.
 RUN pip install ".[secure]" && swarm scenarios >/dev/null \
     && python -c "from launcher.secure import certificate_backend as b; assert b() == 'cryptography'" \
-    && python -c "import sim_world._lidar_kernel, agents._avoidance_kernel, swarm._perception_kernel, swarm._wire_kernel" \
+    && python -c "import sim_world._lidar_kernel, sim_world._physics_kernel, agents._avoidance_kernel, swarm._perception_kernel, swarm._wire_kernel" \
     && apt-get purge -y --auto-remove gcc libc6-dev
 
 # Run folders go to the /runs volume (see docker-compose.yml).

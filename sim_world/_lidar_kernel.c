@@ -203,19 +203,94 @@ done:
     return result;
 }
 
+/* GEOS's Distance::pointToSegment, operation for operation (its CoordinateXY::distance is
+ * sqrt(dx * dx + dy * dy)): the distance shapely.distance returns is the least of these. */
+static double point_to_segment(double px, double py, const double *s) {
+    double ax = s[0], ay = s[1], bx = s[2], by = s[3];
+    if (ax == bx && ay == by) return sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay));
+    double len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay);
+    double r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2;
+    if (r <= 0.0) return sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay));
+    if (r >= 1.0) return sqrt((px - bx) * (px - bx) + (py - by) * (py - by));
+    double s_ = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2;
+    return fabs(s_) * sqrt(len2);
+}
+
+static PyObject *signed_distance(PyObject *self, PyObject *args) {
+    Py_buffer b[5] = {0};
+    double margin;
+    if (!PyArg_ParseTuple(args, "w*w*y*y*y*d", &b[0], &b[1], &b[2], &b[3], &b[4], &margin))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t n = b[2].len / 16, n_seg = b[3].len / 32, n_circ = b[4].len / 24;
+    if (b[2].len % 16 || b[3].len % 32 || b[4].len % 24 || !sized(&b[0], n, 8, "out") ||
+        !sized(&b[1], n, 1, "unsure"))
+        goto done;
+    double *out = b[0].buf;
+    unsigned char *unsure = b[1].buf;
+    const double *xy = b[2].buf, *seg = b[3].buf, *circ = b[4].buf;
+    Py_ssize_t n_unsure = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double px = xy[2 * i], py = xy[2 * i + 1];
+        double best = INFINITY;
+        unsure[i] = 0;
+        if (n_seg) {
+            double d = INFINITY;
+            int crossings = 0;
+            for (Py_ssize_t k = 0; k < n_seg; k++) {
+                const double *s = seg + 4 * k;
+                double dk = point_to_segment(px, py, s);
+                if (dk < d) d = dk;
+                /* Even-odd crossings of the ray towards +x: inside the union. Trusted only
+                 * farther than `margin` from the boundary (the crossing's x is a few ulps
+                 * off); nearer, the caller asks GEOS. */
+                if ((s[1] > py) != (s[3] > py)) {
+                    double x_at = s[0] + (py - s[1]) * (s[2] - s[0]) / (s[3] - s[1]);
+                    if (px < x_at) crossings ^= 1;
+                }
+            }
+            if (!(d > margin + 1e-12 * (fabs(px) + fabs(py)))) {
+                unsure[i] = 1;
+                n_unsure++;
+            }
+            best = crossings ? -d : d;
+        }
+        if (n_circ) {
+            double cm = INFINITY;
+            for (Py_ssize_t k = 0; k < n_circ; k++) {
+                const double *c = circ + 3 * k;
+                double dk = hypot(px - c[0], py - c[1]) - c[2];
+                if (dk < cm) cm = dk;
+            }
+            if (cm < best) best = cm;
+        }
+        out[i] = best;
+    }
+    result = PyLong_FromSsize_t(n_unsure);
+done:
+    release_all(b, 5);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"cast", cast, METH_VARARGS,
      "cast(out, origins, headings, cos_h, sin_h, cos_a, sin_a, inside, segments, segment_grid, "
      "circles, circle_grid, bodies_xy, bodies_r, self_index, n_cast, beams, range_m, a0, step, "
      "u_eps, pad, cell_m, seg_gx, seg_gy, seg_nx, seg_ny, seg_k, circ_gx, circ_gy, circ_nx, "
      "circ_ny, circ_k): every hit into `out` (N * beams ranges, range_m where nothing is hit)."},
+    {"signed_distance", signed_distance, METH_VARARGS,
+     "signed_distance(out, unsure, xy, segments, circles, margin): into out the signed "
+     "distance from each point to the union whose boundary is `segments` (x0, y0, x1, y1), "
+     "negative inside, and to the discs `circles` (cx, cy, r); unsure[i] = 1 where the point "
+     "is within `margin` of the boundary and the sign must be asked of GEOS. Returns how many "
+     "are unsure."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "_lidar_kernel",
-    .m_doc = "Compiled narrow phase of the lidar cast.",
+    .m_doc = "Compiled narrow phase of the lidar cast, and the scene's signed distance.",
     .m_size = -1,
     .m_methods = methods,
 };

@@ -43,6 +43,7 @@ TWO_PI = 2.0 * math.pi
 _U_EPS = 1e-12  # a ray through a vertex hits the edge (no gap between adjacent edges)
 _BEAM_PAD = 1  # beams added on each side of an angular interval; the exact test decides
 _TRIPLES_PER_CHUNK = 2_000_000  # bounds temporary memory: ~20 float64 arrays of this size
+SIGN_MARGIN_M = 1e-9  # [m] per metre of the scene's extent: see LidarScene.signed_distance_m
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ def _segments_of(polygons: Sequence[shapely.Polygon]) -> NDArray[np.float64]:
         oriented = orient(poly, sign=1.0)  # exterior CCW, interiors CW
         for ring in (oriented.exterior, *oriented.interiors):
             xy = np.asarray(ring.coords, dtype=float)[:, :2]
-            rows.append(np.hstack([xy[:-1], xy[1:]]))
+            rows.append(_pairs(xy))
     if not rows:
         return np.zeros((0, 4))
     seg = np.vstack(rows)
@@ -71,6 +72,18 @@ def _segments_of(polygons: Sequence[shapely.Polygon]) -> NDArray[np.float64]:
         raise ValueError("polygons: expected finite coordinates [m], got NaN or inf")
     length = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
     return seg[length > 0.0]
+
+
+def _segments_of_lines(lines: shapely.Geometry | None) -> NDArray[np.float64]:
+    """The segments (x0, y0, x1, y1) of a (multi)line string, in GEOS's own coordinates."""
+    if lines is None or lines.is_empty:
+        return np.zeros((0, 4))
+    rows = [_pairs(shapely.get_coordinates(part)) for part in shapely.get_parts(lines)]
+    return np.ascontiguousarray(np.vstack(rows))
+
+
+def _pairs(xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.hstack([xy[:-1], xy[1:]])
 
 
 def _circles_of(circles: Sequence[tuple[float, float, float]]) -> NDArray[np.float64]:
@@ -204,6 +217,10 @@ class LidarScene:
         if self._union is not None:
             shapely.prepare(self._union)
             shapely.prepare(self._boundary)
+        self._boundary_segments = _segments_of_lines(self._boundary)
+        # below this distance [m] to the boundary the compiled inside test defers to GEOS
+        extent_m = float(np.abs(self._boundary_segments).max(initial=0.0))
+        self._sign_margin_m = SIGN_MARGIN_M * max(1.0, extent_m)
         s = self.segments
         self._seg_lo = np.minimum(s[:, 0:2], s[:, 2:4])
         self._seg_hi = np.maximum(s[:, 0:2], s[:, 2:4])
@@ -228,8 +245,26 @@ class LidarScene:
     def signed_distance_m(self, points_xy: ArrayLike) -> NDArray[np.float64]:
         """Signed distance [m] from each point (N, 2) to the nearest obstacle surface.
 
-        Negative inside an obstacle; +inf when the scene is empty.
+        Negative inside an obstacle; +inf when the scene is empty. Compiled, the distance is
+        GEOS's own arithmetic over the union's boundary segments and the sign an even-odd
+        crossing count, trusted only farther than `_sign_margin_m` from the boundary: nearer
+        points are GEOS's to answer, so both paths give the same doubles.
         """
+        if not self.compiled:
+            return self._signed_distance_geos(points_xy)
+        p = np.ascontiguousarray(np.asarray(points_xy, dtype=float).reshape(-1, 2))
+        out = np.empty(len(p))
+        unsure = np.empty(len(p), dtype=np.uint8)
+        n_unsure = _KERNEL.signed_distance(  # type: ignore[union-attr]
+            out, unsure, p, self._boundary_segments, self.circles, self._sign_margin_m
+        )
+        if n_unsure:
+            near = unsure.view(bool)
+            out[near] = self._signed_distance_geos(p[near])
+        return out
+
+    def _signed_distance_geos(self, points_xy: ArrayLike) -> NDArray[np.float64]:
+        """`signed_distance_m` in GEOS and numpy."""
         p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
         best = np.full(len(p), np.inf)
         if self._union is not None and len(p):

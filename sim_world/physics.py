@@ -20,6 +20,11 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 
 from sim_world.lidar import LidarScene
+
+try:  # the step's common case compiled (sim_world/_physics_kernel.c), where it was built
+    from sim_world import _physics_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
+except ImportError:  # no C compiler at install time: the numpy step, same doubles
+    _KERNEL = None
 from swarm.kinematics import body_from_wheels, unicycle_step, wheel_travel_to_ticks
 from swarm.params import RobotParams
 
@@ -64,7 +69,12 @@ class WorldSim:
         circles: Sequence[tuple[float, float, float]],
         dt_s: float,
         rng: np.random.Generator,
+        compiled: bool | None = None,
     ) -> None:
+        if compiled and _KERNEL is None:
+            raise ValueError("compiled: sim_world._physics_kernel was not built by this install")
+        # The free steps in C where it was built, unless told otherwise: the same doubles.
+        self.compiled = _KERNEL is not None if compiled is None else bool(compiled)
         self.params = params
         self.nrids: tuple[int, ...] = tuple(int(n) for n in nrids)
         if len(set(self.nrids)) != len(self.nrids):
@@ -80,7 +90,7 @@ class WorldSim:
             raise ValueError(f"dt_s: expected a positive number [s], got {dt_s!r}")
         self.dt_s = float(dt_s)
         self.rng = rng
-        self.scene = LidarScene(polygons, circles)
+        self.scene = LidarScene(polygons, circles, compiled=compiled)
         self.body_radius_m = params.body_radius_m
         self.wheel = np.zeros((n, 2))  # [rad/s] last commanded (left, right), clamped
         self.remainder = np.zeros((n, 2))  # fractional encoder ticks carried per wheel
@@ -277,22 +287,48 @@ class WorldSim:
             maybe_inside=self._clearance_now() <= -self.body_radius_m,
         )
 
+    def _free_move(self, c0: NDArray[np.float64]) -> NDArray[np.int64] | None:
+        """The step's move in C when it is free (no body can reach an obstacle or another
+        body: every fraction 1): poses and remainders updated, the encoder ticks returned.
+        None, nothing changed, when it may not be free or the kernel was not built."""
+        if not self.compiled:
+            return None
+        p, n = self.params, len(self.nrids)
+        poses, xy = np.empty((n, 3)), np.empty((n, 2))
+        ticks, remainder = np.empty((n, 2), dtype=np.int64), np.empty((n, 2))
+        free = _KERNEL.free_move(  # type: ignore[union-attr]
+            np.ascontiguousarray(self.poses, dtype=float),
+            np.ascontiguousarray(self.wheel, dtype=float),
+            np.ascontiguousarray(self.alive, dtype=bool),
+            np.ascontiguousarray(c0, dtype=float),
+            np.ascontiguousarray(self.remainder, dtype=float),
+            poses, ticks, remainder, xy,
+            p.wheel_radius_m, p.half_axle_m, self.dt_s, self.body_radius_m,
+            float(p.encoder_lines),
+        )  # fmt: skip
+        if not free:
+            return None
+        self.poses, self.remainder = poses, remainder
+        return ticks
+
     def step(self) -> StepResult:
         """Advance the world by dt_s: move, stop at contact, count ticks and contacts, scan."""
         p = self.params
         n = len(self.nrids)
-        wheel = np.where(self.alive[:, None], self.wheel, 0.0)
-        v, om = body_from_wheels(wheel[:, 0], wheel[:, 1], p.wheel_radius_m, p.half_axle_m)
-        v, om = np.asarray(v, dtype=float).reshape(n), np.asarray(om, dtype=float).reshape(n)
-
         c0 = self._clearance_now()
-        frac, blocked_static = self._static_fraction(v, om, c0)
-        frac, blocked_pair = self._pair_fraction(v, om, frac)
-
-        self.poses = self._pose_at(np.arange(n), frac, v, om)
-        ticks, self.remainder = wheel_travel_to_ticks(
-            wheel * (frac[:, None] * self.dt_s), self.remainder, p.encoder_lines
-        )
+        ticks = self._free_move(c0)
+        blocked_static: NDArray[np.bool_] | bool = False
+        blocked_pair: NDArray[np.bool_] | bool = False
+        if ticks is None:  # a body may reach something: every fraction searched
+            wheel = np.where(self.alive[:, None], self.wheel, 0.0)
+            v, om = body_from_wheels(wheel[:, 0], wheel[:, 1], p.wheel_radius_m, p.half_axle_m)
+            v, om = np.asarray(v, dtype=float).reshape(n), np.asarray(om, dtype=float).reshape(n)
+            frac, blocked_static = self._static_fraction(v, om, c0)
+            frac, blocked_pair = self._pair_fraction(v, om, frac)
+            self.poses = self._pose_at(np.arange(n), frac, v, om)
+            ticks, self.remainder = wheel_travel_to_ticks(
+                wheel * (frac[:, None] * self.dt_s), self.remainder, p.encoder_lines
+            )
         self.encoder_count = self.encoder_count + ticks
         self.tick += 1
         self.t = self.tick * self.dt_s

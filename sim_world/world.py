@@ -860,6 +860,7 @@ class _Publishers:
 
 KERNELS = (
     "sim_world._lidar_kernel",
+    "sim_world._physics_kernel",
     "agents._avoidance_kernel",
     "swarm._perception_kernel",
     "swarm._wire_kernel",

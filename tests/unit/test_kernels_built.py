@@ -11,6 +11,7 @@ import pytest
 
 import agents.avoidance
 import sim_world.lidar
+import sim_world.physics
 import swarm.messages
 import swarm.perception
 from sim_world.lidar import LidarScene
@@ -18,6 +19,7 @@ from sim_world.world import KERNELS, missing_kernels
 
 USERS = {
     "sim_world._lidar_kernel": sim_world.lidar,
+    "sim_world._physics_kernel": sim_world.physics,
     "agents._avoidance_kernel": agents.avoidance,
     "swarm._perception_kernel": swarm.perception,
     "swarm._wire_kernel": swarm.messages,
