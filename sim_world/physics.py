@@ -376,7 +376,7 @@ class WorldSim:
         `packed`: the float arrays as `pack_floats` strings instead of lists (the world's
         checkpoint, every tick: JSON spells each float out, ~1 µs apiece).
         """
-        a, b = np.nonzero(self._pair_contact)
+        a, b = np.nonzero(self._pair_contact) if self._pair_contact.any() else ((), ())
         floats = pack_floats if packed else np.ndarray.tolist
         return {
             "schema": STATE_SCHEMA,

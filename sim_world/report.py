@@ -6,6 +6,7 @@ trajectory arrays. Success is judged from ground truth, never from what robots c
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -17,7 +18,6 @@ import numpy as np
 from sim_world.physics import WorldSim
 from sim_world.scenario import Scenario
 from swarm.formation import FormationMatrix
-from swarm.kinematics import Pose2D, robot_to_world
 from swarm.messages import EventMsg, FormationMsg
 
 SLOT_TOLERANCE_M = 0.2  # [m] DESIGN.md §8: every live follower ends within this of its slot
@@ -35,15 +35,29 @@ def slot_targets(
 def _slot_positions(
     matrix: FormationMatrix, leader_pose: np.ndarray, nrids: list[int]
 ) -> tuple[list[int], np.ndarray]:
-    """`slot_targets` as (the followers of `nrids` in the matrix, their slots (k, 2))."""
-    root = matrix.root
-    pose = Pose2D(float(leader_pose[0]), float(leader_pose[1]), float(leader_pose[2]))
-    members = set(matrix.nrids)
-    chosen = [n for n in nrids if n in members and n != root]
+    """`slot_targets` as (the followers of `nrids` in the matrix, their slots (k, 2)).
+
+    Eq. 1 in floats, the slots' offsets from the root looked up once per matrix: the world
+    asks every tick, for the report and the recording, with a matrix that rarely changes."""
+    chosen, offsets = _slot_offsets(matrix, tuple(nrids))
     if not chosen:
         return [], np.empty((0, 2))
-    offsets = np.array([matrix.slot(n) for n in chosen]) - matrix.slot(root)
-    return chosen, robot_to_world(pose, offsets)  # one transform
+    x, y, theta = (float(v) for v in leader_pose[:3])
+    c, s = math.cos(theta), math.sin(theta)
+    xy = [(x + ox * c - oy * s, y + ox * s + oy * c) for ox, oy in offsets]
+    return list(chosen), np.array(xy)
+
+
+@functools.lru_cache(maxsize=64)
+def _slot_offsets(
+    matrix: FormationMatrix, nrids: tuple[int, ...]
+) -> tuple[tuple[int, ...], tuple[tuple[float, float], ...]]:
+    """The followers of `nrids` in `matrix`, and their slots' offsets from its root's."""
+    root = matrix.root
+    members = set(matrix.nrids)
+    chosen = tuple(n for n in nrids if n in members and n != root)
+    offsets = [matrix.slot(n) - matrix.slot(root) for n in chosen]
+    return chosen, tuple((float(o[0]), float(o[1])) for o in offsets)
 
 
 class RunRecorder:
@@ -116,7 +130,7 @@ class RunRecorder:
         n = len(self.index)
         rows = np.empty((k, self.row_width))
         rows[:, 0] = self.times[start:]
-        rows[:, 1 : 1 + 3 * n] = np.reshape(self.poses[start:], (k, 3 * n))
+        rows[:, 1 : 1 + 3 * n] = np.concatenate(self.poses[start:]).reshape(k, 3 * n)
         rows[:, 1 + 3 * n : 1 + 4 * n] = self.alive_hist[start:]
         rows[:, 1 + 4 * n : 1 + 5 * n] = self.errors[start:]
         rows[:, -2] = self.sigmas[start:]
@@ -167,8 +181,11 @@ class RunRecorder:
                     formation.matrix, sim.poses[self.index[formation.leader]], sorted(live)
                 )
                 rows = [self.index[n] for n in chosen]
-                d = sim.poses[rows, :2] - targets  # every follower's error in one hypot
-                errors = np.hypot(d[:, 0], d[:, 1]).tolist()
+                poses = sim.poses.tolist()
+                pairs = list(zip(rows, targets.tolist(), strict=True))
+                dx = [poses[row][0] - tx for row, (tx, _) in pairs]
+                dy = [poses[row][1] - ty for row, (_, ty) in pairs]
+                errors = np.hypot(dx, dy).tolist()  # every follower's error in one hypot
                 for nrid, row, e in zip(chosen, rows, errors, strict=True):
                     err[row] = e
                     self.err_max[nrid] = max(self.err_max.get(nrid, 0.0), e)

@@ -8,7 +8,6 @@ on Ctrl-C, SIGTERM or a failure.
 from __future__ import annotations
 
 import base64
-import functools
 import importlib.util
 import json
 import logging
@@ -58,6 +57,8 @@ CHECKPOINT_HISTORY = "checkpoint-history.f64"  # the per-tick history, appended 
 LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still alive
 OBSERVER_POLL_S = 0.01  # [s] how often the start re-checks for a subscriber of the truth
 MAX_CHECKPOINT_EVENTS = 2000
+# One encoder for the checkpoint's JSON: json.dumps with options builds a new one each call.
+_COMPACT_JSON = json.JSONEncoder(separators=(",", ":"))
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
 # [s] of wall time the world waits, without stepping, for a robot to come back once every
@@ -275,7 +276,7 @@ class WorldProcess:
         }
         if self._checkpoint_file is None:
             self._checkpoint_file = CheckpointFile(self.cfg.out_dir)
-        body = json.dumps(state, separators=(",", ":")).encode()
+        body = _COMPACT_JSON.encode(state).encode()
         self._checkpoint_file.write(
             body[:-1]
             + b',"events":'
@@ -681,8 +682,7 @@ class _CheckpointCache:
         seen, done = self._lists.get(name, (None, []))
         if items is not seen or len(items) < len(done):
             done = []  # a new list (restored): start over
-        dumps = functools.partial(json.dumps, separators=(",", ":"))
-        done += [dumps(to_json(item)).encode() for item in items[len(done) :]]
+        done += [_COMPACT_JSON.encode(to_json(item)).encode() for item in items[len(done) :]]
         self._lists[name] = (items, done)
         return b"[" + b",".join(done if keep is None else done[-keep:]) + b"]"
 
