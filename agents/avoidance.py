@@ -67,6 +67,39 @@ def arc_rollout(v: NDArray, w: NDArray, horizon_s: float, steps: int) -> NDArray
     return out
 
 
+@functools.lru_cache(maxsize=16)
+def _window_terms(
+    w_max: float, omega_samples: int, horizon_s: float, steps: int
+) -> tuple[NDArray[np.float64], ...]:
+    """What `avoid`'s candidate arcs share whatever the command: the yaw rates (every v
+    fraction's row of them), the times, and the rates' sines and cosines over them."""
+    ws = np.tile(np.linspace(-w_max, w_max, omega_samples), len(_V_FRACTIONS))
+    t = _rollout_times(horizon_s, steps)
+    w = ws[:, None]
+    th = w * t
+    small = np.abs(w) < 1e-9
+    terms = (ws, t, small, np.sin(th), 1.0 - np.cos(th), np.where(small, 1.0, w))
+    for a in terms:
+        a.flags.writeable = False
+    return terms
+
+
+def window_rollout(
+    v_top: float, p: AvoidanceParams
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """`avoid`'s candidate twists (vs, ws) for a top speed `v_top` and their `arc_rollout`
+    paths, bit for bit, from the sines and cosines computed once per `AvoidanceParams`."""
+    ws, t, small, sin_th, one_minus_cos, safe_w = _window_terms(
+        float(p.w_max), int(p.omega_samples), float(p.horizon_s), int(p.steps)
+    )
+    vs = np.repeat(_V_FRACTIONS * v_top, p.omega_samples)
+    v = vs[:, None]
+    out = np.empty((len(vs), t.shape[1], 2))
+    out[..., 0] = np.where(small, v * t, v * sin_th / safe_w)
+    out[..., 1] = np.where(small, 0.0, v * one_minus_cos / safe_w)
+    return vs, ws, out
+
+
 def _one_arc(v: float, w: float, horizon_s: float, steps: int) -> NDArray[np.float64]:
     """`arc_rollout` of the single twist (v, w), (1, steps, 2), with fewer array operations:
     the per-tick path checks the command itself first."""
@@ -174,9 +207,7 @@ def avoid(
     if keeps_clear(float(clearance_along(nominal, pts)[0]), p):
         return cmd, False
     now_clear = float(np.sqrt(sq.min()))
-    vs = np.repeat(_V_FRACTIONS * max(cmd.v, 0.3 * p.v_max), p.omega_samples)
-    ws = np.tile(np.linspace(-p.w_max, p.w_max, p.omega_samples), len(_V_FRACTIONS))
-    paths = arc_rollout(vs, ws, p.horizon_s, p.steps)
+    vs, ws, paths = window_rollout(max(cmd.v, 0.3 * p.v_max), p)
     clear = clearance_along(paths, pts)
     # Already closer than `need` (squeezed): accept a candidate that gets at most a little
     # closer (sliding along the obstacle), never below a hard floor beside the body.

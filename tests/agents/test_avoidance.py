@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 import agents.avoidance as avoidance_mod
 from agents.avoidance import (
+    _V_FRACTIONS,
     AvoidanceParams,
     _one_arc,
     arc_rollout,
@@ -19,6 +20,7 @@ from agents.avoidance import (
     command_clearance,
     keeps_clear,
     reach_m,
+    window_rollout,
 )
 from swarm.kinematics import Twist
 
@@ -81,6 +83,26 @@ def test_avoid_keeps_a_clear_command_and_turns_away_from_a_wall_ahead():
     # whatever it chose keeps the body clear of the wall over the horizon
     path = arc_rollout(np.array([safe.v]), np.array([safe.omega]), 1.5, 8)
     assert clearance_along(path, wall)[0] >= PARAMS.body_radius_m
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    v_top=st.floats(0.0, 2.0),
+    w_max=st.floats(0.1, 4.0),
+    samples=st.integers(1, 31),
+    horizon=st.floats(0.1, 3.0),
+    steps=st.integers(1, 12),
+)
+def test_the_window_of_candidates_is_the_general_rollout(v_top, w_max, samples, horizon, steps):
+    """`avoid`'s candidates, from sines and cosines kept per parameter set: the twists it
+    always tried (every v fraction, yaw rates evenly from -w_max to w_max, 0 among them for
+    an odd count) and bit for bit their `arc_rollout` paths."""
+    p = AvoidanceParams(0.2, 0.1, 1.0, w_max, horizon_s=horizon, steps=steps, omega_samples=samples)
+    vs, ws, paths = window_rollout(v_top, p)
+    np.testing.assert_array_equal(vs, np.repeat(_V_FRACTIONS * v_top, samples))
+    np.testing.assert_array_equal(ws, np.tile(np.linspace(-w_max, w_max, samples), 5))
+    np.testing.assert_array_equal(paths, arc_rollout(vs, ws, horizon, steps))
+    assert window_rollout(v_top, p)[2] is not paths  # the paths are the caller's to keep
 
 
 @settings(max_examples=200, deadline=None)
