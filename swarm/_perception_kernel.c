@@ -67,7 +67,34 @@ done:
     return result;
 }
 
+/* `swarm.perception._extent`'s all-pairs branch: the largest distance between two of the
+ * points, hypot(xi - xj, yi - yj) as pairwise_distances takes it (a pair's two orders give
+ * the same double, and a point's distance to itself is 0, so the upper triangle is all). */
+static PyObject *extent(PyObject *self, PyObject *args) {
+    Py_buffer pt_b;
+    if (!PyArg_ParseTuple(args, "y*", &pt_b)) return NULL;
+    PyObject *result = NULL;
+    if (pt_b.len % 16) {
+        PyErr_Format(PyExc_ValueError, "extent: points %zd bytes (16 a point)", pt_b.len);
+        goto done;
+    }
+    Py_ssize_t n = pt_b.len / 16;
+    const double *p = pt_b.buf;
+    double best = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = i + 1; j < n; j++) {
+            double d = hypot(p[2 * i] - p[2 * j], p[2 * i + 1] - p[2 * j + 1]);
+            if (d > best) best = d;
+        }
+    result = PyFloat_FromDouble(best);
+done:
+    PyBuffer_Release(&pt_b);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"extent", extent, METH_VARARGS,
+     "extent(points): the largest distance between two of the (n, 2) points; 0 below two."},
     {"scan_front", scan_front, METH_VARARGS,
      "scan_front(ranges, unit_x, unit_y, others, hit_below, x, y, cos, sin, ignore_r, "
      "path_cos, path_sin, look_ahead, band, gap, out_points, out_beams, out_hidden, out_local, "

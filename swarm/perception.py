@@ -212,14 +212,18 @@ def _groups(
     return [order[g] for g in groups]
 
 
-def _extent(points: NDArray[np.float64]) -> float:
-    """Largest distance between two points [m], over their convex hull (few vertices)."""
+def _extent(points: NDArray[np.float64], compiled: bool = True) -> float:
+    """Largest distance between two points [m], over their convex hull (few vertices); the
+    pairs' distances in C where the install built swarm/_perception_kernel.c and `compiled`."""
     if len(points) < 2:
         return 0.0
-    if len(points) <= EXTENT_DIRECT_MAX:
-        return float(pairwise_distances(points, points).max())
-    hull = shapely.get_coordinates(shapely.convex_hull(shapely.multipoints(points)))
-    return float(pairwise_distances(hull, hull).max()) if len(hull) > 1 else 0.0
+    if len(points) > EXTENT_DIRECT_MAX:
+        points = shapely.get_coordinates(shapely.convex_hull(shapely.multipoints(points)))
+        if len(points) < 2:
+            return 0.0
+    if compiled and _KERNEL is not None:
+        return _KERNEL.extent(np.ascontiguousarray(points, dtype=float))
+    return float(pairwise_distances(points, points).max())
 
 
 @functools.lru_cache(maxsize=8)

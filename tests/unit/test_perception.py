@@ -367,6 +367,23 @@ def test_cluster_extent_is_the_largest_pairwise_distance(points):
     assert Cluster.of(p).extent_m == pytest.approx(brute, abs=1e-9)
 
 
+@pytest.mark.skipif(perception_mod._KERNEL is None, reason="swarm._perception_kernel not built")
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=0, max_size=120),
+    st.integers(0, 3),
+)
+def test_the_compiled_extent_is_numpys_bit_for_bit(points, repeats):
+    """All pairs below EXTENT_DIRECT_MAX points, the hull's above; repeated and collinear
+    points (a hull that is a line or a point) included."""
+    p = np.array(points, dtype=float).reshape(-1, 2)
+    p = np.vstack([p] + [p[:1]] * min(repeats, len(p)))
+    line = np.column_stack([np.linspace(0, 1, 60), np.linspace(0, 2, 60)])
+    for q in (p, line, np.zeros((60, 2))):
+        compiled = perception_mod._extent(q, compiled=True)
+        assert compiled.hex() == perception_mod._extent(q, compiled=False).hex()
+
+
 def test_a_block_dead_ahead_is_a_detour_and_a_corridor_is_not():
     """step 7: beside a block the widest candidate is taken (a detour, which the leader may
     hold); a corridor's walls give a gap the path crosses, which it must take."""
