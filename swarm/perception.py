@@ -87,6 +87,18 @@ def _frozen(a: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
+def _read_only(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """`a` itself made read-only: for an array no one else holds (`_frozen` copies)."""
+    a.setflags(write=False)
+    return a
+
+
+def _mean_rows(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """`a.mean(axis=0)` bit for bit (the same sum, divided by the same count), without the
+    Python layers of ndarray.mean: the leader takes one or two of these per cluster."""
+    return np.add.reduce(a, axis=0) / len(a)
+
+
 @dataclass(frozen=True, eq=False)
 class Cluster:
     """One obstacle seen by the lidar: hit points (k, 2) [m] in the world frame, beam order.
@@ -354,19 +366,19 @@ def measure_passage(
         if not mask.any():
             continue
         reaches = float(r[idx[g]].max()) > fringe_m
-        whole = None if mask.all() else _frozen(pts[g])
+        whole = None if mask.all() else _read_only(pts[g])
         edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
         bounds = [0, *edges.tolist(), len(mask)]
         for lo, hi in itertools.pairwise(bounds):
             if mask[lo]:  # a run of the obstacle's points inside the window
                 rows = g[lo:hi]
-                part = pts[rows]
-                cluster = Cluster(_frozen(part), _frozen(part.mean(axis=0)), whole)
+                part = _read_only(pts[rows])  # indexing copied it: its own array already
+                cluster = Cluster(part, _read_only(_mean_rows(part)), whole)
                 raw.append((cluster, local[rows], idx[g]))
                 at_fringe.append(reaches)
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
-    bearing = [float(np.arctan2(q[:, 1], q[:, 0]).mean()) for _, q, _ in raw]
+    bearing = [float(_mean_rows(np.arctan2(q[:, 1], q[:, 0]))) for _, q, _ in raw]
     order = np.argsort(bearing, kind="stable")
     clusters = tuple(raw[i][0] for i in order)
     locals_ = [raw[i][1] for i in order]
@@ -380,10 +392,9 @@ def measure_passage(
         return _frozen([pose.x + x * c - y * s, pose.y + x * s + y * c])
 
     def passage(a: ArrayLike, b: ArrayLike, ij: tuple[int, int]) -> Passage:
-        a_l, b_l = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        return Passage(
-            float(math.dist(a_l, b_l)), world(a_l), world(b_l), world((a_l + b_l) / 2), ij
-        )
+        (ax, ay), (bx, by) = (float(a[0]), float(a[1])), (float(b[0]), float(b[1]))
+        mid = ((ax + bx) / 2, (ay + by) / 2)  # in floats, as numpy's (a + b) / 2
+        return Passage(math.dist((ax, ay), (bx, by)), world(a), world(b), world(mid), ij)
 
     neighbours: list[Passage] = []
     crossing: list[Passage] = []
