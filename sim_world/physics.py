@@ -275,6 +275,10 @@ class WorldSim:
     # ---------------------------------------------------------------- stepping
     def scan(self) -> NDArray[np.float64]:
         """Lidar scans (N, beams) [m] of every robot from the current poses."""
+        return self._scan(self._clearance_now())
+
+    def _scan(self, clearance: NDArray[np.float64]) -> NDArray[np.float64]:
+        """`scan`, given the bodies' clearance where they are."""
         n = len(self.nrids)
         return self.scene.cast(
             self.poses[:, :2],
@@ -284,7 +288,7 @@ class WorldSim:
             self.body_radius_m,
             np.arange(n),
             self.rng,
-            maybe_inside=self._clearance_now() <= -self.body_radius_m,
+            maybe_inside=clearance <= -self.body_radius_m,
         )
 
     def _free_move(self, c0: NDArray[np.float64]) -> NDArray[np.int64] | None:
@@ -340,24 +344,27 @@ class WorldSim:
         obstacle_now = blocked_static | (clearance <= CONTACT_TOL_M)
         touching = centre <= 2.0 * self.body_radius_m + CONTACT_TOL_M
         pair_now = (blocked_pair | touching) & _upper(n)
-        new_obs = np.flatnonzero(obstacle_now & ~self._obstacle_contact)
-        new_a, new_b = np.nonzero(pair_now & ~self._pair_contact)
+        # Most steps touch nothing: the episodes are looked for only where something touches.
+        new_obs: list[int] = []
+        if obstacle_now.any():
+            new_obs = np.flatnonzero(obstacle_now & ~self._obstacle_contact).tolist()
+        new_pairs: list[tuple[int, int]] = []
+        if pair_now.any():
+            a, b = np.nonzero(pair_now & ~self._pair_contact)
+            new_pairs = list(zip(a.tolist(), b.tolist(), strict=True))
         self._obstacle_contact = obstacle_now
         self._pair_contact = pair_now
-        events: list[tuple[str, int, int]] = [
-            ("robot_obstacle", self.nrids[i], 0) for i in new_obs.tolist()
-        ]
-        events += [
-            ("robot_robot", *sorted((self.nrids[a], self.nrids[b])))
-            for a, b in zip(new_a.tolist(), new_b.tolist(), strict=True)
-        ]
+        events: list[tuple[str, int, int]] = [("robot_obstacle", self.nrids[i], 0) for i in new_obs]
+        events += [("robot_robot", *sorted((self.nrids[a], self.nrids[b]))) for a, b in new_pairs]
         self.collisions["robot_obstacle"] += len(new_obs)
-        self.collisions["robot_robot"] += len(new_a)
+        self.collisions["robot_robot"] += len(new_pairs)
         if n:
             self.min_clearance_m = min(self.min_clearance_m, float(clearance.min()))
         self.min_separation_m = min(self.min_separation_m, _min_upper(centre))
 
-        return StepResult(self.tick, self.t, ticks, self.encoder_count, self.scan(), events)
+        return StepResult(
+            self.tick, self.t, ticks, self.encoder_count, self._scan(clearance), events
+        )
 
     @property
     def metrics(self) -> dict[str, Any]:
