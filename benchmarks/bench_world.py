@@ -137,8 +137,9 @@ def best_rate(step: Callable[[int], object], steps: int, blocks: int = 3) -> flo
 def bench_ours(
     scene: dict[str, Any], poses: np.ndarray, wheels: np.ndarray, steps: int, compiled: bool
 ) -> float:
-    """Steps per second of WorldSim.step; `compiled`: the lidar's narrow phase in C, else the
-    numpy one (the fallback where the install found no C compiler)."""
+    """Steps per second of WorldSim.step; `compiled`: the world's kernels that were built
+    (the lidar's narrow phase and signed distance, the free step's move), else the numpy and
+    GEOS code (the fallback where the install found no C compiler)."""
     import shapely
 
     from sim_world.physics import WorldSim
@@ -154,8 +155,8 @@ def bench_ours(
         [tuple(c) for c in scene["circles"]],
         DT_S,
         np.random.default_rng(0),
+        compiled=None if compiled else False,
     )
-    sim.scene.compiled = compiled
     for _ in range(3):  # warm-up (grid build, caches)
         sim.set_all_wheels(wheels[0])
         sim.step()
@@ -331,10 +332,11 @@ def main(argv: list[str] | None = None) -> int:
         f"({len(scene['polygons']) - 4} rects, {len(scene['circles'])} circles); "
         f"{BEAMS} beams, {RANGE_M} m range, dt {DT_S} s; one thread"
     )
-    from sim_world.lidar import _KERNEL
+    from sim_world.world import KERNELS, missing_kernels
 
-    kernel = _KERNEL is not None
-    print(f"lidar narrow phase: {'compiled (sim_world._lidar_kernel)' if kernel else 'numpy'}")
+    built = [k for k in KERNELS if k.startswith("sim_world.") and k not in missing_kernels()]
+    kernel = bool(built)
+    print(f"world kernels: {'compiled (' + ', '.join(built) + ')' if kernel else 'numpy'}")
     rows, numpy_rows = [], []
     for n in args.sizes:
         poses = place_robots(scene, n, args.seed + n)
@@ -361,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
             line += f"{'-':>14} | {'-':>20} | {'-':>7}"
         print(line)
     if kernel:
-        print("the same steps with the numpy narrow phase (the fallback without a C compiler):")
+        print("the same steps in numpy and GEOS (the fallback without a C compiler):")
         for (n, ours, _), (_, plain) in zip(rows, numpy_rows, strict=True):
             print(f"  N={n:>4}: {plain:8.1f} steps/s; compiled {ours / plain:.1f}x faster")
     for n, _, theirs in rows:
