@@ -175,8 +175,14 @@ def _best_library_shape(
     robot_width_m: float,
     positions: Mapping[int, ArrayLike],
 ) -> tuple[FormationMatrix, str, float, float]:
-    """(matrix, shape, scale, width) of the widest library shape that fits d_max (σ = 2)."""
-    best: tuple[float, float, FormationMatrix, str, float] | None = None
+    """(matrix, shape, scale, width) of the widest library shape that fits d_max (σ = 2).
+
+    Among shapes within WIDTH_TOL_M of one another's width, the one whose slots the robots
+    reach with the least travel. A shape's width does not depend on who takes which slot
+    (relabelling keeps every slot where it is), so the robots are assigned (`assign_slots`)
+    only to the shapes a travel comparison or the answer needs: the leader asks every tick
+    of a σ = 2 zone, and most shapes differ in width."""
+    shapes: list[tuple[float, FormationMatrix, str, float]] = []  # width, scaled, shape, s
     for shape in SHAPES:
         m = library_shape(shape, nominal.nrids, spacing_m)
         w_c = lateral_spread(m)
@@ -186,18 +192,27 @@ def _best_library_shape(
         if s < s_lo - 1e-12 or s <= 0:
             continue
         s = max(s, s_lo)
-        fitted = assign_slots(positions, m.scaled(s), nominal.root)
-        width = formation_width(fitted, robot_width_m)
-        change = slot_change_distance(positions, fitted)
-        if (
-            best is None
-            or width > best[0] + WIDTH_TOL_M
-            or (abs(width - best[0]) <= WIDTH_TOL_M and change < best[1])
-        ):
-            best = (width, change, fitted, shape, s)
-    if best is None:  # column always fits when d_max >= d_r'
+        scaled = m.scaled(s)
+        shapes.append((formation_width(scaled, robot_width_m), scaled, shape, s))
+    if not shapes:  # column always fits when d_max >= d_r'
         raise FormationError(f"no library shape fits a passage of {d_max:.3f} m")
-    return best[2], best[3], best[4], best[0]
+    fitted: dict[int, tuple[FormationMatrix, float]] = {}  # shape row -> (matrix, travel)
+
+    def fit(i: int) -> tuple[FormationMatrix, float]:
+        if i not in fitted:
+            matrix = assign_slots(positions, shapes[i][1], nominal.root)
+            fitted[i] = (matrix, slot_change_distance(positions, matrix))
+        return fitted[i]
+
+    best = 0
+    for i in range(1, len(shapes)):
+        width, top = shapes[i][0], shapes[best][0]
+        if width > top + WIDTH_TOL_M or (
+            abs(width - top) <= WIDTH_TOL_M and fit(i)[1] < fit(best)[1]
+        ):
+            best = i
+    width, _, shape, s = shapes[best]
+    return fit(best)[0], shape, s, width
 
 
 def decide_sigma(

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm.formation import (
+    SHAPES,
     formation_width,
     lateral_spread,
     library_shape,
@@ -25,7 +26,9 @@ from swarm.strategy import (
     ISOMORPHIC,
     KEEP,
     SCATTER,
+    WIDTH_TOL_M,
     Decision,
+    _best_library_shape,
     assign_slots,
     decide_sigma,
     initial_mode,
@@ -142,6 +145,51 @@ def test_heterogeneous_picks_the_widest_fitting_shape_and_breaks_ties_by_travel(
     }
     assert d.shape == min(travel, key=travel.get)
     assert d.matrix.root == 1
+
+
+def _eager_best_shape(nominal, spacing, d_max, positions):
+    """The σ = 2 choice by its definition: every fitting shape assigned, the widest, ties
+    (within WIDTH_TOL_M, in SHAPES order) to the least travel."""
+    best = None
+    for shape in SHAPES:
+        m = library_shape(shape, nominal.nrids, spacing)
+        w_c, s_lo = lateral_spread(m), min_scale(m, D_R)
+        s = max(1.0, s_lo) if w_c <= WIDTH_TOL_M else min(max(1.0, s_lo), (d_max - D_R) / w_c)
+        if s < s_lo - 1e-12 or s <= 0:
+            continue
+        fitted = assign_slots(positions, m.scaled(max(s, s_lo)), nominal.root)
+        width, change = formation_width(fitted, D_R), slot_change_distance(positions, fitted)
+        if (
+            best is None
+            or width > best[0] + WIDTH_TOL_M
+            or (abs(width - best[0]) <= WIDTH_TOL_M and change < best[1])
+        ):
+            best = (width, change, fitted, shape, max(s, s_lo))
+    return best[2], best[3], best[4], best[0]
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    n=st.integers(2, 6),
+    nominal=st.sampled_from(["column", "line", "wedge", "triangle"]),
+    d_max=st.floats(1.0, 7.0),
+    spacing=st.sampled_from([1.3, 1.0 + 1e-9, 2.0]),
+    data=st.data(),
+)
+def test_the_sigma_2_shape_is_the_one_every_fitted_shape_would_give(
+    n, nominal, d_max, spacing, data
+):
+    """Robots are assigned only to the shapes a comparison needs: the same matrix, shape,
+    scale and width (a relabelled matrix's width is its geometry's) as fitting them all."""
+    m = library_shape(nominal, n, spacing)
+    pos = {k: (data.draw(coord), data.draw(coord)) for k in m.nrids}
+    if data.draw(st.booleans()):  # robots standing in a shape: ties go its way by travel
+        there = library_shape(data.draw(st.sampled_from(SHAPES)), n, data.draw(st.floats(0.7, 2)))
+        pos = {k: tuple(there.slot(k) + 0.01 * np.array(xy)) for k, xy in pos.items()}
+    got = _best_library_shape(m, spacing, d_max, D_R, pos)
+    want = _eager_best_shape(m, spacing, d_max, pos)
+    assert got[0] == want[0] and got[1:] == want[1:]
+    assert got[3] == formation_width(got[0], D_R)
 
 
 def test_heterogeneous_keeps_the_leader_and_uses_positions():
