@@ -3,7 +3,9 @@
 Mutable numpy state, no I/O, no Zenoh, no clocks. One `WorldSim.step` integrates eq. 2
 exactly (an arc per robot) from the commanded wheel speeds; a move that would make a body
 penetrate an obstacle or another body stops at contact; encoders count the wheel rotation
-actually executed; every robot then gets a lidar scan from its new pose.
+actually executed; every robot then gets a lidar scan from its new pose. A step in which
+no body can reach anything (the common case) moves in one call of sim_world/_physics_kernel.c
+where the install built it, the same doubles as the numpy search that runs otherwise.
 """
 
 from __future__ import annotations
@@ -20,13 +22,13 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 
 from sim_world.lidar import LidarScene
+from swarm.kinematics import body_from_wheels, unicycle_step, wheel_travel_to_ticks
+from swarm.params import RobotParams
 
 try:  # the step's common case compiled (sim_world/_physics_kernel.c), where it was built
     from sim_world import _physics_kernel as _KERNEL  # noqa: N812 (a module held as a constant)
 except ImportError:  # no C compiler at install time: the numpy step, same doubles
     _KERNEL = None
-from swarm.kinematics import body_from_wheels, unicycle_step, wheel_travel_to_ticks
-from swarm.params import RobotParams
 
 CONTACT_TOL_M = 1e-6  # a body this close to an obstacle or another body is touching it
 _ADVANCE_ITERS = 4  # conservative-advancement passes (each provably collision-free)
@@ -58,6 +60,10 @@ class WorldSim:
     (negative would mean penetration); `min_separation_m`: smallest CENTRE-to-centre distance
     [m] between two robots (bodies touch at 2 * body radius); `collisions`: contact episodes
     per kind. Both distances are +inf while there is nothing to measure.
+
+    `compiled`: the world's C kernels (the free step's move, the scene's signed distance and
+    lidar narrow phase) where the install built them (None), or never (False); the same
+    doubles either way.
     """
 
     def __init__(
