@@ -242,8 +242,9 @@ static PyObject *signed_distance(PyObject *self, PyObject *args) {
                 double dk = point_to_segment(px, py, s);
                 if (dk < d) d = dk;
                 /* Even-odd crossings of the ray towards +x: inside the union. Trusted only
-                 * farther than `margin` from the boundary (the crossing's x is a few ulps
-                 * off); nearer, the caller asks GEOS. */
+                 * farther than `margin` (plus 1e-12 of the point's own coordinates) from the
+                 * boundary, since the crossing's x is a few ulps off; nearer, the caller asks
+                 * GEOS. */
                 if ((s[1] > py) != (s[3] > py)) {
                     double x_at = s[0] + (py - s[1]) * (s[2] - s[0]) / (s[3] - s[1]);
                     if (px < x_at) crossings ^= 1;
@@ -282,7 +283,8 @@ static PyMethodDef methods[] = {
      "signed_distance(out, unsure, xy, segments, circles, margin): into out the signed "
      "distance from each point to the union whose boundary is `segments` (x0, y0, x1, y1), "
      "negative inside, and to the discs `circles` (cx, cy, r); unsure[i] = 1 where the point "
-     "is within `margin` of the boundary and the sign must be asked of GEOS. Returns how many "
+     "is within `margin` (+ 1e-12 (|x| + |y|)) of the boundary and the sign must be asked of "
+     "GEOS. Returns how many "
      "are unsure."},
     {NULL, NULL, 0, NULL},
 };

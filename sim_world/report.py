@@ -29,23 +29,20 @@ def slot_targets(
 ) -> dict[int, np.ndarray]:
     """World position of each robot's slot given the formation leader's true pose (eq. 13)."""
     chosen, xy = _slot_positions(matrix, leader_pose, nrids)
-    return dict(zip(chosen, xy, strict=True))
+    return {n: np.array(p) for n, p in zip(chosen, xy, strict=True)}
 
 
 def _slot_positions(
     matrix: FormationMatrix, leader_pose: np.ndarray, nrids: list[int]
-) -> tuple[list[int], np.ndarray]:
-    """`slot_targets` as (the followers of `nrids` in the matrix, their slots (k, 2)).
+) -> tuple[tuple[int, ...], list[tuple[float, float]]]:
+    """`slot_targets` as (the followers of `nrids` in the matrix, their slots' (x, y)).
 
     Eq. 1 in floats, the slots' offsets from the root looked up once per matrix: the world
     asks every tick, for the report and the recording, with a matrix that rarely changes."""
     chosen, offsets = _slot_offsets(matrix, tuple(nrids))
-    if not chosen:
-        return [], np.empty((0, 2))
     x, y, theta = (float(v) for v in leader_pose[:3])
     c, s = math.cos(theta), math.sin(theta)
-    xy = [(x + ox * c - oy * s, y + ox * s + oy * c) for ox, oy in offsets]
-    return list(chosen), np.array(xy)
+    return chosen, [(x + ox * c - oy * s, y + ox * s + oy * c) for ox, oy in offsets]
 
 
 @functools.lru_cache(maxsize=64)
@@ -182,7 +179,7 @@ class RunRecorder:
                 )
                 rows = [self.index[n] for n in chosen]
                 poses = sim.poses.tolist()
-                pairs = list(zip(rows, targets.tolist(), strict=True))
+                pairs = list(zip(rows, targets, strict=True))
                 dx = [poses[row][0] - tx for row, (tx, _) in pairs]
                 dy = [poses[row][1] - ty for row, (_, ty) in pairs]
                 errors = np.hypot(dx, dy).tolist()  # every follower's error in one hypot

@@ -880,8 +880,8 @@ def kernels_note() -> str | None:
         return None
     return (
         f"C kernels not built ({', '.join(missing)}): their numpy or Python code runs instead, "
-        "the same "
-        "results more slowly; with a C compiler, reinstall (pip install -e .) to build them"
+        "the same results more slowly; with a C compiler, reinstall (pip install -e .) to build "
+        "them"
     )
 
 
