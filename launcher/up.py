@@ -282,14 +282,32 @@ def _run_up(cfg: UpConfig, console: Console) -> int:
                         live.formation = msg
 
             schedule: FaultSchedule | None = None
-            subs = [
-                session.declare_subscriber(keys.truth, on_truth),
-                session.declare_subscriber(keys.formation, on_formation),
-            ]
+            # Faults are timed by each tick's truth, as it comes. With none to time, only the
+            # display reads it, at its own rate: the newest waits in a ring of one instead of
+            # waking this process, and being decoded, every tick.
+            truth_sub = session.declare_subscriber(
+                keys.truth, on_truth if sc.faults else zenoh.handlers.RingChannel(1)
+            )
+
+            def read_truth() -> None:
+                sample = None if sc.faults else truth_sub.try_recv()
+                if sample is not None:
+                    on_truth(sample)
+
+            subs = [truth_sub, session.declare_subscriber(keys.formation, on_formation)]
             events_pub = session.declare_publisher(keys.events)
-            schedule = FaultSchedule(list(sc.faults), robots, start_robot, events_pub)
+            if sc.faults:
+                schedule = FaultSchedule(list(sc.faults), robots, start_robot, events_pub)
             try:
-                _watch(cfg, console, procs["world"], live, lambda: interrupted, out / "report.json")
+                _watch(
+                    cfg,
+                    console,
+                    procs["world"],
+                    live,
+                    lambda: interrupted,
+                    out / "report.json",
+                    read_truth,
+                )
             finally:
                 for s in subs:
                     s.undeclare()
@@ -372,7 +390,11 @@ class FaultSchedule:
                 self.events_pub.put(encode(EventMsg(t, "launcher", "fault", text)))
 
 
-def _watch(cfg, console, world, live, interrupted, report: Path) -> None:
+def _watch(
+    cfg, console, world, live, interrupted, report: Path, read_truth: Callable[[], None]
+) -> None:
+    """The progress display until the world ends; `read_truth` brings `live` up to date
+    where no callback does."""
     sc = cfg.scenario
     started = time.time()  # a report older than this is an earlier run's, in the same --out
     goal = sc.mission.goal
@@ -389,6 +411,7 @@ def _watch(cfg, console, world, live, interrupted, report: Path) -> None:
         task = progress.add_task(sc.name, total=sc.duration_s, info="waiting for robots")
         while world.poll() is None and not interrupted():
             time.sleep(0.05)  # UI refresh period, not synchronisation
+            read_truth()
             with live.lock:
                 t, truth, formation = live.t, live.truth, live.formation
             info = f"t={t:6.1f}s"
