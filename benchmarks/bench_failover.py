@@ -30,7 +30,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from launcher.procs import available_cpus, cpu_placement  # noqa: E402
-from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
+from launcher.up import (  # noqa: E402
+    LOW_LATENCY_FLAG,
+    end_process,
+    local_env,
+    spawn,
+    uses_low_latency,
+)
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import DecodeError, FormationMsg, decode  # noqa: E402
@@ -64,7 +70,9 @@ def main() -> int:
     endpoint = f"tcp/127.0.0.1:{port}"
     common = ["--no-multicast", "--lease-ms", str(LEASE_MS)]
     scenario_path = scenario_file(tmp)
-    if uses_low_latency(load_scenario(scenario_path)):  # as swarm up runs it
+    sc = load_scenario(scenario_path)
+    env = local_env(sc)  # as swarm up runs it
+    if uses_low_latency(sc):
         common.append(LOW_LATENCY_FLAG)
     cli = [sys.executable, "-m", "launcher.cli"]
     world_cpu, robot_cpus = cpu_placement(5, available_cpus())  # as swarm up places them
@@ -84,6 +92,7 @@ def main() -> int:
         tmp / "world.log",
         world_cpu,
         batch_helpers=world_cpu is not None,
+        extra_env=env,
     )
     robots = {}
 
@@ -96,6 +105,7 @@ def main() -> int:
             tmp / f"robot{nrid}-{time.monotonic_ns()}.log",
             cpu,
             batch=cpu is not None,
+            extra_env=env,
         )
 
     for n in range(1, 6):

@@ -7,14 +7,19 @@ another's token. Runs --reps start-ups with zenoh's default unicast transport an
 its low-latency one (`transport/unicast/lowlatency`, QoS off), alternating, both with swarm's
 dial strategy (`swarm.transport.PEER_DIAL_STRATEGY`). Before that strategy the low-latency
 transport failed 4 of 15 start-ups; see "swarm up runs Zenoh's low-latency transport" in
-docs/decisions.md.
+docs/decisions.md. Every process runs Zenoh's runtime as --runtime says: `local`, the one of
+`swarm up`'s low-latency runs (`swarm.transport.RUNTIME_LOCAL`), or `default`
+(`RUNTIME_DEFAULT`), or the ZENOH_RUNTIME of the environment when one is set. A robot that
+hangs counts as a failed start-up.
 
     .venv/bin/python benchmarks/bench_mesh_startup.py [--robots 5] [--reps 15] [--wait-s 5]
+        [--runtime local|default]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -22,7 +27,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from swarm.transport import free_tcp_port, local_options, make_config  # noqa: E402
+from swarm.transport import (  # noqa: E402
+    RUNTIME_DEFAULT,
+    RUNTIME_LOCAL,
+    USER_RUNTIME,
+    free_tcp_port,
+    local_options,
+    make_config,
+)
 
 ROBOT = r"""
 import json, sys, threading, time, zenoh
@@ -67,6 +79,8 @@ def startup(n: int, low: bool, wait_s: float) -> bool:
             )
         try:
             seen = [json.loads(p.communicate(timeout=wait_s + 30)[0] or "[]") for p in procs]
+        except subprocess.TimeoutExpired:
+            return False  # a robot hung: its mesh never formed
         finally:
             for p in procs:
                 if p.poll() is None:
@@ -80,7 +94,12 @@ def main() -> int:
     ap.add_argument("--robots", type=int, default=5)
     ap.add_argument("--reps", type=int, default=15)
     ap.add_argument("--wait-s", type=float, default=5.0)
+    ap.add_argument("--runtime", choices=("local", "default"), default="local")
     args = ap.parse_args()
+    runtime = {"local": RUNTIME_LOCAL, "default": RUNTIME_DEFAULT}[args.runtime]
+    # before this process's first session; the robots inherit it
+    os.environ["ZENOH_RUNTIME"] = USER_RUNTIME or runtime
+    print(f"ZENOH_RUNTIME={os.environ['ZENOH_RUNTIME']}")
     failed = {False: 0, True: 0}
     for _ in range(args.reps):
         for low in (False, True):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -32,7 +33,7 @@ from benchmarks._procs import ProcSample, sample  # noqa: E402
 from benchmarks._skeleton import skeleton_ticks  # noqa: E402
 from launcher.cpu_latency import cpu_latency_held, idle_cpus  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
-from launcher.up import end_process, spawn, transport_args  # noqa: E402
+from launcher.up import end_process, local_env, spawn, transport_args  # noqa: E402
 from sim_world.scenario import load_scenario  # noqa: E402
 from sim_world.world import ResumeError, read_checkpoint  # noqa: E402
 from swarm.messages import (  # noqa: E402
@@ -197,6 +198,9 @@ def main() -> int:
 
 def measure(args: argparse.Namespace, held: bool) -> int:
     sc = load_scenario(args.scenario)
+    # swarm up's environment for every process here, the mission's, the ping-pong's and the
+    # skeleton's (this process's Zenoh runtime starts with its first session, below)
+    os.environ.update(local_env(sc))
     beams = sc.mission.robot.lidar.beams
     sensors = len(encode(SensorsMsg(1, 1, 0.1, 10, 10, np.zeros(beams, np.float32), 10, 10)))
     cmd = len(encode(CmdMsg(1, 1, 1, 1.0, 1.0)))

@@ -26,7 +26,13 @@ sys.path.insert(0, str(ROOT))
 from benchmarks._procs import ProcSample, sample  # noqa: E402
 from launcher.cpu_latency import cpu_latency_held, idle_cpus  # noqa: E402
 from launcher.procs import available_cpus, cpu_placement, sensors_last_args  # noqa: E402
-from launcher.up import LOW_LATENCY_FLAG, end_process, spawn, uses_low_latency  # noqa: E402
+from launcher.up import (  # noqa: E402
+    LOW_LATENCY_FLAG,
+    end_process,
+    local_env,
+    spawn,
+    uses_low_latency,
+)
 from sim_world.scenario import load_scenario  # noqa: E402
 from swarm.formation import library_shape  # noqa: E402
 from swarm.transport import free_tcp_port, local_connect_endpoint, local_robot_args  # noqa: E402
@@ -60,8 +66,10 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
     common = ["--no-multicast", "--lease-ms", "1000"]
     scenario_path = scenario(n, seconds, tmp)
     sc = load_scenario(scenario_path)
+    env: dict[str, str] = {}
     if topology == "peer" and uses_low_latency(sc):
         common.append(LOW_LATENCY_FLAG)  # as swarm up runs it
+        env = local_env(sc)
     cli = [sys.executable, "-m", "launcher.cli"]
     out = tmp / f"run-{n}-{topology}"
     router = None
@@ -89,6 +97,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
             tmp / f"robot{k}.log",
             robot_cpus[k - 1],
             batch=robot_cpus[k - 1] is not None,
+            extra_env=env,
         )
         for k in range(1, n + 1)
     ]
@@ -111,6 +120,7 @@ def run(n: int, seconds: float, tmp: Path, topology: str, pin: bool) -> dict:
         tmp / f"world-{n}.log",
         world_cpu,
         batch_helpers=world_cpu is not None,
+        extra_env=env,
     )
     everyone = [world, *robots] + ([router] if router is not None else [])
     stats = {p.pid: ProcSample() for p in everyone}

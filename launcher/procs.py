@@ -18,7 +18,7 @@ import contextlib
 import os
 import signal
 import subprocess
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -163,16 +163,18 @@ def spawn(
     cpu: int | None = None,
     batch: bool = False,
     batch_helpers: bool = False,
+    extra_env: Mapping[str, str] | None = None,
 ) -> subprocess.Popen:
     """Start `cmd` in its own process group, its output to `log_path` (or nowhere).
 
     With `cpu`, the child pins itself to that CPU; with `batch`, it runs under SCHED_BATCH,
-    with `batch_helpers` its helper threads do (see `pin_from_env`).
+    with `batch_helpers` its helper threads do (see `pin_from_env`). `extra_env` is added to
+    the child's environment.
     """
     log = log_path.open("wb") if log_path is not None else None
     env = None
-    if cpu is not None or batch or batch_helpers:
-        env = dict(os.environ)
+    if cpu is not None or batch or batch_helpers or extra_env:
+        env = {**os.environ, **(extra_env or {})}
         if cpu is not None:
             env[CPUS_ENV] = str(cpu)
         if batch or batch_helpers:

@@ -55,6 +55,8 @@ from swarm.topology import supersedes
 from swarm.transport import (
     LOW_LATENCY_MAX_PUT_B,
     LOW_LATENCY_MAX_ROBOTS,
+    RUNTIME_LOCAL,
+    USER_RUNTIME,
     ZenohOptions,
     free_tcp_port,
     local_options,
@@ -129,6 +131,16 @@ def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
     )
 
 
+def local_env(sc: Scenario, *, secure: bool = False) -> dict[str, str]:
+    """The environment that the world and every robot of a local run of `sc` add: with the
+    low-latency transport (a small mesh), Zenoh's runtime of `swarm.transport.RUNTIME_LOCAL`,
+    unless the user has chosen a ZENOH_RUNTIME of their own. Not for larger meshes: with the
+    connector's links handed over too, 10 robots' start-up hung (docs/decisions.md)."""
+    if USER_RUNTIME is not None or not uses_low_latency(sc, secure=secure):
+        return {}
+    return {"ZENOH_RUNTIME": RUNTIME_LOCAL}
+
+
 def run_up(cfg: UpConfig) -> int:
     """Run the scenario locally; the exit code of DESIGN.md §8."""
     console = Console(stderr=False)
@@ -152,6 +164,7 @@ def _run_up(cfg: UpConfig, console: Console) -> int:
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     common = transport_args(sc, secure=cfg.secure)
+    child_env = local_env(sc, secure=cfg.secure)
     secure_run = None
     nrids = [s.nrid for s in sc.mission.starts]
     if cfg.secure:  # certificates and one zenoh config per process, in the run folder
@@ -205,6 +218,7 @@ def _run_up(cfg: UpConfig, console: Console) -> int:
                 "endpoint": endpoint,
                 "secure": secure_run is not None,
                 "low_latency": LOW_LATENCY_FLAG in common,
+                "env": child_env,
             },
             indent=2,
         )
@@ -217,7 +231,11 @@ def _run_up(cfg: UpConfig, console: Console) -> int:
             procs["router"] = start_router(secure_run, out / "router.log")
         cpu_of = dict(zip(nrids, robot_cpus, strict=True))
         procs["world"] = spawn(
-            world_cmd, out / "world.log", world_cpu, batch_helpers=world_cpu is not None
+            world_cmd,
+            out / "world.log",
+            world_cpu,
+            batch_helpers=world_cpu is not None,
+            extra_env=child_env,
         )
 
         def write_pids() -> None:
@@ -242,6 +260,7 @@ def _run_up(cfg: UpConfig, console: Console) -> int:
                 log,
                 cpu_of.get(nrid),
                 batch=cpu_of.get(nrid) is not None,  # shares a core: yields to the world
+                extra_env=child_env,
             )
             write_pids()
 

@@ -28,15 +28,27 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-# Zenoh's TCP links linger up to 10 s when a peer vanishes (a cut link); with the default two
-# receive threads that can stall every message of the process meanwhile. Four receive threads
-# keep it flowing (measured in tests/lan; see docs/deployment.md). Set before zenoh starts its
-# runtime, and only when the user has not chosen otherwise.
-os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 4))")
-
 import zenoh
 
 from swarm.keys import validate_swarm_id
+
+# Zenoh's TCP links linger up to 10 s when a peer vanishes (a cut link); with the default two
+# receive threads that can stall every message of the process meanwhile. Four receive threads
+# keep it flowing (measured in tests/lan; see docs/deployment.md). Zenoh reads it when its
+# runtime starts, at the first session (not at import); set only when the user has not chosen
+# otherwise.
+RUNTIME_DEFAULT = "(rx: (worker_threads: 4))"
+# The children of a local low-latency run (a small mesh on loopback, `launcher.up.local_env`):
+# the links a process accepted are polled by the receive threads themselves, not by the
+# acceptor's thread, which then woke a receive thread for every message (docs/decisions.md,
+# "The acceptor's links on the receive threads").
+RUNTIME_LOCAL = "(rx: (worker_threads: 4), acc: (handover: rx))"
+# The user's own choice, which always wins (our default, inherited from a parent process of
+# ours that imported this module, is none).
+USER_RUNTIME = os.environ.get("ZENOH_RUNTIME")
+if USER_RUNTIME == RUNTIME_DEFAULT:
+    USER_RUNTIME = None
+os.environ.setdefault("ZENOH_RUNTIME", RUNTIME_DEFAULT)
 
 MODES = ("peer", "client", "router")
 LEASE_MS_MIN = 100  # [ms] shorter leases make healthy links time out
