@@ -116,6 +116,15 @@ class Cluster:
         asked: most clusters (walls) are judged without it."""
         return _extent(self.points if self.whole is None else self.whole)
 
+    def extent_at_most(self, limit_m: float) -> bool:
+        """`extent_m <= limit_m`, without the hull when the first and the last point already
+        lie farther apart (a wall's two ends, in beam order). The margin keeps the answer
+        the hull's where the two distances round differently."""
+        pts = self.points if self.whole is None else self.whole
+        if len(pts) >= 2 and math.dist(pts[0], pts[-1]) > limit_m * (1 + 1e-12) + 1e-12:
+            return False
+        return self.extent_m <= limit_m
+
     @classmethod
     def of(cls, points: ArrayLike) -> Cluster:
         """Cluster of `points` with its extent and centroid.
@@ -462,7 +471,7 @@ def measure_passage(
     field_like = (
         on_path
         and not blocked
-        and all(not occluded[i] and clusters[i].extent_m <= robot_width_m for i in constraining)
+        and all(not occluded[i] and clusters[i].extent_at_most(robot_width_m) for i in constraining)
     )  # (an extent only when asked: the first large obstacle settles it)
     unknown = [i for i in constraining if fringe[i]] if field_like else []
     known = [i for i in constraining if not fringe[i]] if field_like else []

@@ -367,6 +367,30 @@ def test_cluster_extent_is_the_largest_pairwise_distance(points):
     assert Cluster.of(p).extent_m == pytest.approx(brute, abs=1e-9)
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=1, max_size=120),
+    st.sampled_from(["extent", "ends", "random"]),
+    st.floats(0.0, 15.0),
+    st.booleans(),
+)
+def test_extent_at_most_answers_as_the_extent_does(points, at, limit, part_only):
+    """The shortcut over the first and last points never changes the answer: limits at the
+    extent itself, at the ends' distance (where the shortcut starts) and anywhere."""
+    p = np.array(points, dtype=float)
+    whole = None
+    if part_only and len(p) > 1:  # the window's part of a larger obstacle
+        whole, p = p, p[: len(p) // 2]
+    cluster = Cluster(p, p.mean(axis=0), whole)
+    pts = p if whole is None else whole
+    extent = perception_mod._extent(pts)
+    chosen = {"extent": extent, "ends": math.dist(pts[0], pts[-1]), "random": limit}[at]
+    for lim in (chosen, np.nextafter(chosen, -1.0), np.nextafter(chosen, 20.0)):
+        fresh = Cluster(p, p.mean(axis=0), whole)  # extent_m is cached: one per question
+        assert fresh.extent_at_most(float(lim)) is (extent <= float(lim))
+    assert cluster.extent_at_most(extent) and cluster.extent_m == extent
+
+
 @pytest.mark.skipif(perception_mod._KERNEL is None, reason="swarm._perception_kernel not built")
 @settings(max_examples=150, deadline=None)
 @given(
