@@ -388,7 +388,7 @@ def measure_passage(
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
     bearing = [float(_mean_rows(np.arctan2(q[:, 1], q[:, 0]))) for _, q, _ in raw]
-    order = np.argsort(bearing, kind="stable")
+    order = sorted(range(len(bearing)), key=bearing.__getitem__)  # stable, as argsort's
     clusters = tuple(raw[i][0] for i in order)
     locals_ = [raw[i][1] for i in order]
     cluster_beams = [raw[i][2] for i in order]
@@ -461,9 +461,11 @@ def measure_passage(
     )
     # A cluster next to a robot may be a fragment of something larger hidden behind it: its
     # size is unknown, so it never counts as a small obstacle.
-    hidden_near = np.zeros(spec.beams, dtype=bool)
-    hidden_near[np.mod(hidden[:, None] + np.array([-1, 0, 1]), spec.beams)] = True
-    occluded = [bool(hidden_near[b].any()) for b in cluster_beams]
+    occluded = [False] * len(cluster_beams)
+    if len(hidden):
+        hidden_near = np.zeros(spec.beams, dtype=bool)
+        hidden_near[np.mod(hidden[:, None] + np.array([-1, 0, 1]), spec.beams)] = True
+        occluded = [bool(hidden_near[b].any()) for b in cluster_beams]
     # A small obstacle reaching into the range's last d_r' may be a post, or the near end of
     # a wall coming into view: its size is not known yet. Eq. 32-33 judge the others; if
     # those could be a field (or there are none) and the unknown ones could tip it, the scan
