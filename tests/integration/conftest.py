@@ -51,9 +51,11 @@ def _kill_children(out: Path) -> None:
             os.killpg(pid, signal.SIGKILL)
 
 
-def run_up(out: Path, *args: str, timeout_s: float = 240.0) -> UpResult:
-    """Run `swarm up ... --out OUT --quiet` to its end; clean up on any failure."""
-    cmd = [sys.executable, "-m", "launcher.cli", "up", "--out", str(out), "--quiet", *args]
+def run_up(out: Path, *args: str, timeout_s: float = 240.0, quiet: bool = True) -> UpResult:
+    """Run `swarm up ... --out OUT [--quiet]` to its end; clean up on any failure."""
+    cmd = [sys.executable, "-m", "launcher.cli", "up", "--out", str(out), *args]
+    if quiet:
+        cmd.append("--quiet")
     proc = subprocess.Popen(
         cmd,
         cwd=ROOT,

@@ -5,8 +5,11 @@ Every check is made on the world's report, which is scored from ground truth.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
+from sim_world.scenario import load_scenario
 from tests.integration.conftest import run_up
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(420)]
@@ -20,6 +23,20 @@ def _assert_clean_success(r) -> None:
     for nrid, err in rep["formation_error"]["per_robot"].items():
         if rep["robots"][nrid]["alive"]:
             assert err["final"] <= 0.2, (nrid, err)
+
+
+def test_the_progress_display_follows_the_truth_when_no_fault_is_scheduled(tmp_path):
+    """Without faults to time, the launcher reads the world's truth at its display's rate
+    (a ring of one, not a callback a tick): its last line still shows where the run ended."""
+    sc = load_scenario("open-field")
+    assert not sc.faults
+    r = run_up(tmp_path, "--scenario", "open-field", quiet=False)
+    _assert_clean_success(r)
+    shown = re.findall(r"t=\s*([0-9.]+)s\s+goal\s+([0-9.]+) m\s+σ=(\d+)\s+leader=(\d+)", r.stdout)
+    assert shown, r.stdout[-2000:]
+    t, goal_m, sigma, leader = shown[-1]
+    assert abs(float(t) - r.report["sim_time"]) <= 0.15  # the last tick's truth, to 0.1 s
+    assert float(goal_m) < 1.0 and int(sigma) == 0 and int(leader) == 1
 
 
 def test_open_field_followers_converge_and_stay(tmp_path):

@@ -7,6 +7,8 @@ import functools
 import json
 import queue
 import socket
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -15,8 +17,10 @@ import pytest
 import yaml
 import zenoh
 
+import launcher.up as up_mod
 from benchmarks.bench_scale import scenario as wedge_scenario
-from launcher.up import largest_put_bytes, transport_args
+from launcher.procs import end_process, spawn
+from launcher.up import largest_put_bytes, local_env, transport_args
 from sim_world.scenario import load_scenario
 from swarm.transport import (
     AUTOCONNECT_STRATEGY_KEYS,
@@ -26,6 +30,7 @@ from swarm.transport import (
     LOW_LATENCY_MAX_PUT_B,
     LOW_LATENCY_MAX_ROBOTS,
     PEER_DIAL_STRATEGY,
+    RUNTIME_LOCAL,
     TransportConfigError,
     ZenohOptions,
     add_zenoh_arguments,
@@ -205,6 +210,58 @@ def test_a_local_run_uses_low_latency_only_for_a_team_its_mesh_forms_with(
     sc = load_scenario(str(path))
     assert largest_put_bytes(sc) < LOW_LATENCY_MAX_PUT_B  # the size alone would allow it
     assert ("--low-latency" in transport_args(sc)) is low_latency
+
+
+@pytest.mark.parametrize("robots", [5, LOW_LATENCY_MAX_ROBOTS, 25])
+def test_only_a_local_low_latency_run_hands_the_acceptors_links_to_the_receive_threads(
+    tmp_path: Path, robots: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sc = load_scenario(str(wedge_scenario(robots, 10.0, tmp_path)))
+    low_latency = "--low-latency" in transport_args(sc)
+    assert local_env(sc) == ({"ZENOH_RUNTIME": RUNTIME_LOCAL} if low_latency else {})
+    assert local_env(sc, secure=True) == {}  # through its TLS router: Zenoh's runtime as it is
+    monkeypatch.setattr(up_mod, "USER_RUNTIME", "(rx: (worker_threads: 2))")
+    assert local_env(sc) == {}  # the user's own ZENOH_RUNTIME is passed on untouched
+
+
+THREAD_NAMES = r"""
+import glob, sys, time
+from swarm.transport import free_tcp_port, local_options, open_session
+acceptor = {"local": "rx-", "default": "acc-"}[sys.argv[1]]  # whose threads accept links
+with open_session(local_options(free_tcp_port(), listen=True)):
+    deadline = time.monotonic() + 10
+    while True:  # Zenoh starts a runtime's threads when the session first needs them
+        tasks = glob.glob("/proc/self/task/*/comm")
+        names = {open(f).read().strip().rstrip("0123456789") for f in tasks}
+        if acceptor in names:
+            break
+        assert time.monotonic() < deadline, sorted(names)
+        time.sleep(0.01)  # polling period of a condition with a deadline
+    print(" ".join(sorted(names)))
+"""
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("runtime", ["local", "default"])
+def test_a_child_given_the_local_runtime_runs_no_acceptor_thread(
+    tmp_path: Path, runtime: str
+) -> None:
+    """The environment `spawn` adds reaches Zenoh in the child, although the child imports
+    swarm.transport (which sets our default only where none is set) before its session."""
+    sc = load_scenario("paper-fig16")
+    env = local_env(sc) if runtime == "local" else {}
+    log = tmp_path / "child.log"
+    proc = spawn([sys.executable, "-c", THREAD_NAMES, runtime], log, extra_env=env)
+    try:
+        assert proc.wait(timeout=30) == 0, log.read_text()
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the child did not finish: {log.read_text()}")
+    finally:
+        end_process(proc)
+    names = log.read_text().split()
+    assert ("acc-" in names) is (runtime == "default")
+    assert "rx-" in names or runtime == "default"  # the default starts them with a link
 
 
 def test_local_options_are_loopback_peers_without_multicast() -> None:
