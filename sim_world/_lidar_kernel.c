@@ -284,8 +284,7 @@ static PyMethodDef methods[] = {
      "distance from each point to the union whose boundary is `segments` (x0, y0, x1, y1), "
      "negative inside, and to the discs `circles` (cx, cy, r); unsure[i] = 1 where the point "
      "is within `margin` (+ 1e-12 (|x| + |y|)) of the boundary and the sign must be asked of "
-     "GEOS. Returns how many "
-     "are unsure."},
+     "GEOS. Returns how many are unsure."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -261,7 +261,8 @@ def test_a_child_given_the_local_runtime_runs_no_acceptor_thread(
         end_process(proc)
     names = log.read_text().split()
     assert ("acc-" in names) is (runtime == "default")
-    assert "rx-" in names or runtime == "default"  # the default starts them with a link
+    if runtime == "local":  # the default starts its receive threads only with a link
+        assert "rx-" in names
 
 
 def test_local_options_are_loopback_peers_without_multicast() -> None:
