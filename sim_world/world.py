@@ -533,17 +533,18 @@ class WorldProcess:
                 started_at = self._publish_tick(live, scans, dt, mode)
             if self.recording is not None:
                 self.recording.tick(self.sim, formation, stepped_live, scans, self.inbox.events)
-            self._publish.truth(
-                TruthMsg(
-                    result.tick,
-                    result.t,
-                    tuple(self.index),
-                    self.sim.poses.copy(),
-                    tuple(bool(a) for a in self.sim.alive),
-                    int(self.sim.collisions["robot_obstacle"]),
-                    int(self.sim.collisions["robot_robot"]),
+            if self._publish.truth_observed():  # built only for someone (see _Publishers)
+                self._publish.truth(
+                    TruthMsg(
+                        result.tick,
+                        result.t,
+                        tuple(self.index),
+                        self.sim.poses.copy(),
+                        tuple(bool(a) for a in self.sim.alive),
+                        int(self.sim.collisions["robot_obstacle"]),
+                        int(self.sim.collisions["robot_robot"]),
+                    )
                 )
-            )
             if ending is not None:
                 return ending
             self._publish_sensors(live & self.cfg.sensors_last, scans)
@@ -576,7 +577,8 @@ class WorldProcess:
         tick, t = self.sim.tick, self.sim.t
         with self.inbox.lock:  # before the sensors go out: an answer may beat us back
             self.inbox.awaited_tick, self.inbox.awaited = tick, set(live)
-        self._publish.clock(ClockMsg(tick, t, dt, mode))
+        if self._publish.clock_observed():
+            self._publish.clock(ClockMsg(tick, t, dt, mode))
         self._publish_sensors(live - self.cfg.sensors_last, scans)
         return time.monotonic()
 
@@ -829,7 +831,14 @@ class ResumeError(RuntimeError):
 
 
 class _Publishers:
-    """Declared publishers: sensors and truth drop under congestion (newest wins)."""
+    """Declared publishers: sensors and truth drop under congestion (newest wins).
+
+    The clock and the truth go out every tick, but only where a subscriber matches them
+    (`clock_observed`, `truth_observed`): Zenoh's matching status is what its routing knows at
+    that instant, so a subscriber gets every tick from its declaration on, as it would anyway,
+    and a run nobody watches does not build, encode and drop two messages a tick (~30 µs of
+    the world's tick in `benchmarks/bench_mission.py`, docs/decisions.md).
+    """
 
     def __init__(self, session: zenoh.Session, keys: Keys, nrids: tuple[int, ...]) -> None:
         drop = zenoh.CongestionControl.DROP
@@ -852,6 +861,10 @@ class _Publishers:
     def truth_observed(self) -> bool:
         """Whether a subscriber of the truth is known to this session."""
         return bool(self._truth.matching_status.matching)
+
+    def clock_observed(self) -> bool:
+        """Whether a subscriber of the clock is known to this session."""
+        return bool(self._clock.matching_status.matching)
 
     def event(self, t: float, source: str, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
