@@ -46,6 +46,9 @@ class FormationMatrix:
     # Of the slots, computed once: the leader's strategy asks for both every tick (eq. 31-32).
     _min_gap: float = field(init=False, repr=False, compare=False)  # [m] inf below two
     _spread: float = field(init=False, repr=False, compare=False)  # W_c [m]
+    # `offset` and `chain` as answered so far: a follower asks both every tick, of a matrix
+    # that changes a few times a mission (the matrix is immutable, so are the answers).
+    _memo: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.nrids)
@@ -134,6 +137,7 @@ class FormationMatrix:
         object.__setattr__(self, "_min_gap", gap)
         ys = [q[1] for q in xy if q is not None]  # all of them: the tree is whole
         object.__setattr__(self, "_spread", float(max(ys) - min(ys)))
+        object.__setattr__(self, "_memo", {})
         slots.setflags(write=False)
 
     # -- construction ---------------------------------------------------------------------
@@ -231,17 +235,26 @@ class FormationMatrix:
         root's heading (eq. 13: theta_FV = theta_L), so this is also the bearing relative to
         `reference`'s heading.
         """
-        d = self.slot(nrid) - self.slot(reference)
-        return float(math.hypot(d[0], d[1])), float(wrap_angle(math.atan2(d[1], d[0])))
+        key = ("offset", nrid, reference)
+        got = self._memo.get(key)
+        if got is None:
+            d = self.slot(nrid) - self.slot(reference)
+            got = float(math.hypot(d[0], d[1])), float(wrap_angle(math.atan2(d[1], d[0])))
+            self._memo[key] = got
+        return got
 
     def chain(self, nrid: int) -> list[int]:
         """Designated leader chain of `nrid` up to the root, nearest first (excludes nrid)."""
-        out = []
-        cur = self.leader_of(nrid)
-        while cur != 0:
-            out.append(cur)
-            cur = self.leader_of(cur)
-        return out
+        key = ("chain", nrid)
+        got = self._memo.get(key)
+        if got is None:
+            out = []
+            cur = self.leader_of(nrid)
+            while cur != 0:
+                out.append(cur)
+                cur = self.leader_of(cur)
+            got = self._memo[key] = tuple(out)
+        return list(got)
 
     def scaled(self, s: float) -> FormationMatrix:
         """Isomorphic formation: every l_d scaled by s > 0, bearings kept (σ = 1)."""

@@ -223,3 +223,19 @@ def test_the_spread_and_smallest_gap_kept_with_a_matrix_are_those_of_its_slots(m
             for j in range(i + 1, len(slots))
         ]
         assert min_slot_distance(mat) == pytest.approx(min(gaps, default=math.inf), rel=1e-12)
+
+
+@given(random_trees(), st.data())
+def test_offsets_and_chains_asked_again_are_those_of_a_fresh_matrix(m, data):
+    """`offset` and `chain` remember their answers per matrix: asked twice, and after a caller
+    changed the list it got, they answer what a new copy of the matrix computes."""
+    ref = data.draw(st.sampled_from(m.nrids))
+    fresh = FormationMatrix.from_columns(m.columns())
+    for j in m.nrids:
+        first = m.chain(j)
+        first.append(-1)  # a caller's list is its own
+        assert m.chain(j) == fresh.chain(j)
+        assert m.offset(j, ref) == m.offset(j, ref) == fresh.offset(j, ref)
+    scaled = m.scaled(2.0)
+    for j in m.nrids:  # a derived matrix answers for itself, not from its origin's memo
+        assert scaled.offset(j, ref)[0] == pytest.approx(2.0 * m.offset(j, ref)[0], abs=1e-9)
