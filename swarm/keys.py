@@ -11,9 +11,11 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 NRID_MAX = 65535
+KEY_CACHE = 4096  # keys whose nRID `nrid_from_key` remembers
 SWARM_ID_MAX_LEN = 128
 _FORBIDDEN = frozenset("/*$#?")
 
@@ -109,8 +111,12 @@ class Keys:
         return f"{self.prefix}/robot/*/cmd"
 
 
+@functools.lru_cache(maxsize=KEY_CACHE)
 def nrid_from_key(key: str) -> int | None:
     """nRID of a ``[swarm/<id>/]robot/<n>[/...]`` key, None if `key` is not such a key.
+
+    Remembered for the last KEY_CACHE keys: every pose, command and token a process receives
+    asks it of one of a few keys (a stranger's flood of new keys only pushes out old ones).
 
     >>> nrid_from_key("swarm/default/robot/7/pose"), nrid_from_key("swarm/default/formation")
     (7, None)

@@ -99,3 +99,15 @@ def test_nrid_round_trips_through_every_robot_key(swarm_id: str, nrid: int) -> N
 def test_nrid_from_key_never_raises(key: str) -> None:
     n = nrid_from_key(key)
     assert n is None or 1 <= n <= 65535
+
+
+def test_nrid_from_key_remembers_a_bounded_number_of_keys() -> None:
+    """A stranger's flood of new keys cannot grow the cache: old keys are pushed out, and
+    every answer stays right."""
+    from swarm.keys import KEY_CACHE
+
+    for n in range(1, KEY_CACHE + 200):
+        assert nrid_from_key(f"swarm/flood/robot/{n}/pose") == n
+    assert nrid_from_key.cache_info().currsize <= KEY_CACHE
+    assert nrid_from_key("swarm/default/robot/7/pose") == 7
+    assert nrid_from_key("swarm/flood/robot/1/pose") == 1
