@@ -56,8 +56,6 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from swarm.messages import FormationMsg, PoseMsg, SensorsMsg
 from swarm.params import Mission
 
@@ -203,7 +201,7 @@ class SensorsGuard:
             abs(msg.ticks_left) > self._max_ticks
             or abs(msg.ticks_right) > self._max_ticks
             or len(msg.ranges) != self._beams
-            or (len(msg.ranges) and float(np.max(msg.ranges)) > self._range)
+            or (len(msg.ranges) and float(msg.ranges.max()) > self._range)
         ):
             return "sensors_implausible"
         last = self.last_tick
