@@ -34,6 +34,7 @@ the pipe in the file.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import importlib.util
 import logging
 import os
@@ -45,7 +46,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -64,6 +65,11 @@ MAX_PENDING_BYTES = 64 << 20  # frames held for a child that falls behind; beyon
 CLOSE_TIMEOUT_S = 12.0  # [s] for the child to finish the file (`swarm up` waits 15 s in all)
 CLOSE_S_PER_TICK = 0.005  # [s] more per tick sent: a deferred child converts them all at the end
 SPOOL_CHUNK = 1 << 20  # [bytes] read from the pipe at a time while spooling
+# [s] the spooling child waits this long after emptying the pipe: frames gather there instead
+# of waking it at every tick (docs/decisions.md, "The recording's child reads the pipe
+# 50 times a second")
+SPOOL_PAUSE_S = 0.02
+PIPE_BYTES = 1 << 20  # [bytes] asked for the pipe (Linux): a pause's frames fit many times
 _HEADER = struct.Struct("<I")  # each frame: its length, then the pickle
 _SAME = "same"  # TickFrame.formation: unchanged since the previous frame
 
@@ -153,6 +159,9 @@ class RecordingWorker:
         self.proc = proc
         self._fd = proc.stdin.fileno()  # type: ignore[union-attr]
         os.set_blocking(self._fd, False)
+        if hasattr(fcntl, "F_SETPIPE_SZ"):
+            with contextlib.suppress(OSError):  # beyond /proc/sys/fs/pipe-max-size: keep 64 kB
+                fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         self._pending = bytearray()
         self._nrids = list(scenario.mission.nrids)
         self._all_scans = all_scans
@@ -317,13 +326,20 @@ def _read_frame(stream: BinaryIO) -> object | None:
     return pickle.loads(data)
 
 
-def _spool(stream: BinaryIO, spool: BinaryIO) -> None:
+def _spool(stream: BinaryIO, spool: BinaryIO, sleep: Callable[[float], None] = time.sleep) -> None:
     """Copy `stream` to `spool` until it ends, then rewind `spool`.
 
-    Copying is all the child does while the run goes on: no unpickling, no rerun."""
+    Copying is all the child does while the run goes on: no unpickling, no rerun. Having
+    emptied the pipe, it sleeps SPOOL_PAUSE_S before reading again: a blocking read woke it (and
+    cost the world's write a wake-up) at every tick, 500 times a second at 50x real time. What
+    the world writes meanwhile waits in the pipe, and the world keeps what the pipe cannot
+    take (`RecordingWorker._flush`), so nothing is lost, not even when the world is killed:
+    the rest is read after it is gone."""
     read = getattr(stream, "read1", stream.read)  # what the pipe holds now, up to a chunk
     while chunk := read(SPOOL_CHUNK):
         spool.write(chunk)
+        if len(chunk) < SPOOL_CHUNK:  # the pipe is empty (or nearly): let frames gather
+            sleep(SPOOL_PAUSE_S)
     spool.seek(0)
 
 

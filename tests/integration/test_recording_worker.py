@@ -361,3 +361,48 @@ def test_a_tick_frame_crosses_the_pipe_exactly(tmp_path: Path) -> None:
         assert back.scans[i].dtype == np.float32
         assert back.scans[i].tobytes() == frame.scans[i].tobytes()
     assert not back.poses.flags.writeable  # the child only reads them
+
+
+class _Chunks:
+    """A stream whose `read1` returns the given chunks, then the end."""
+
+    def __init__(self, chunks: list[bytes]) -> None:
+        self.chunks = list(chunks)
+
+    def read1(self, _n: int) -> bytes:
+        return self.chunks.pop(0) if self.chunks else b""
+
+    read = read1
+
+
+def test_the_spool_pauses_only_once_the_pipe_is_empty(tmp_path: Path) -> None:
+    """After a read that emptied the pipe (less than a chunk) the child sleeps, so the world's
+    frames gather instead of waking it at every tick; after a full chunk (more may be
+    waiting) it reads on at once; every byte is copied either way."""
+    full = b"f" * recording_worker.SPOOL_CHUNK
+    chunks = [b"a" * 10, full, full, b"b" * 7, b"c" * 3]
+    slept: list[float] = []
+    with open(tmp_path / "spool", "w+b", buffering=0) as spool:
+        recording_worker._spool(_Chunks(chunks), spool, sleep=slept.append)  # type: ignore[arg-type]
+        assert spool.read() == b"".join(chunks)
+    # after the 10, 7 and 3 bytes: three pauses; none after the two full chunks
+    assert slept == [recording_worker.SPOOL_PAUSE_S] * 3
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="F_SETPIPE_SZ is Linux's")
+def test_the_pipe_to_the_writer_holds_many_pauses_of_frames(tmp_path: Path) -> None:
+    """The pipe is enlarged (where the system allows it): frames written while the child
+    pauses wait there, not in the world's memory."""
+    import fcntl
+
+    _, sc = _sim()
+    worker = RecordingWorker.start(sc, tmp_path)
+    assert worker is not None
+    try:
+        size = fcntl.fcntl(worker._fd, fcntl.F_GETPIPE_SZ)
+        limit = int(Path("/proc/sys/fs/pipe-max-size").read_text())
+        assert size >= min(recording_worker.PIPE_BYTES, limit)
+        worker.close("test over")
+    finally:
+        _kill_if_running(worker)
+    assert worker.proc.returncode == 0
