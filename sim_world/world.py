@@ -12,6 +12,7 @@ import importlib.util
 import json
 import logging
 import os
+import queue
 import re
 import signal
 import struct
@@ -58,7 +59,8 @@ LOSS_POLL_S = 0.005  # [s] how often a lockstep tick re-checks who is still aliv
 OBSERVER_POLL_S = 0.01  # [s] how often the start re-checks for a subscriber of the truth
 MAX_CHECKPOINT_EVENTS = 2000
 # One encoder for the checkpoint's JSON: json.dumps with options builds a new one each call.
-_COMPACT_JSON = json.JSONEncoder(separators=(",", ":"))
+# A checkpoint is a tree built afresh each tick: no cycle to look for (~10 % of its encoding)
+_COMPACT_JSON = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 END_HOLD_S = 2.0  # [s] the success condition must hold this long (no momentary pass-through)
 BLOCKED_HOLD_S = 5.0  # [s] a blocked formation that stays blocked ends the run
 # [s] of wall time the world waits, without stepping, for a robot to come back once every
@@ -94,6 +96,35 @@ class WorldConfig:
     on_started: Callable[[], None] | None = None
 
 
+class Doorbell:
+    """A wake-up for one waiting thread: `ring` from any thread, `wait` for a ring or a timeout.
+
+    What `threading.Event` does with `set`, `wait` and `clear`, in C (a `queue.SimpleQueue` of
+    tokens) instead of a Python condition variable: the world's main thread waits on it every
+    tick and a Zenoh thread rings it. A ring may be left over from before a wait (the waiter
+    then re-checks its condition and waits again), and `wait` takes every ring there is.
+    """
+
+    def __init__(self) -> None:
+        self._rings: queue.SimpleQueue[None] = queue.SimpleQueue()
+
+    def ring(self) -> None:
+        self._rings.put(None)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Whether it rang (since the last wait) within `timeout_s`."""
+        try:
+            self._rings.get(timeout=max(timeout_s, 0.0))
+        except queue.Empty:
+            return False
+        while not self._rings.empty():  # rings that came together are one wake-up
+            try:
+                self._rings.get_nowait()
+            except queue.Empty:
+                break
+        return True
+
+
 @dataclass
 class _Inbox:
     """What the Zenoh callbacks hand to the main loop (callbacks run on Zenoh threads)."""
@@ -103,7 +134,7 @@ class _Inbox:
     # the last one wakes the main loop once (`cmds_ready`), not once per command.
     awaited: set[int] = field(default_factory=set)
     awaited_tick: int = -1
-    cmds_ready: threading.Event = field(default_factory=threading.Event)
+    cmds_ready: Doorbell = field(default_factory=Doorbell)
     alive: set[int] = field(default_factory=set)
     alive_changed: threading.Event = field(default_factory=threading.Event)
     formation: FormationMsg | None = None
@@ -174,7 +205,7 @@ class WorldProcess:
             if msg.tick == ib.awaited_tick and msg.nrid in ib.awaited:
                 ib.awaited.discard(msg.nrid)
                 if not ib.awaited:
-                    ib.cmds_ready.set()
+                    ib.cmds_ready.ring()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         nrid = nrid_from_key(str(sample.key_expr))
@@ -185,7 +216,7 @@ class WorldProcess:
                 self.inbox.alive.discard(nrid)
                 self.inbox.awaited.discard(nrid)
                 if not self.inbox.awaited:
-                    self.inbox.cmds_ready.set()  # a lockstep tick stops waiting for it
+                    self.inbox.cmds_ready.ring()  # a lockstep tick stops waiting for it
             else:
                 self.inbox.alive.add(nrid)
         self.inbox.alive_changed.set()
@@ -660,7 +691,6 @@ class WorldProcess:
             # Woken once, by the last awaited command or a token going (in lockstep the short
             # timeout is only a safety net; in realtime the tick ends at its deadline).
             ib.cmds_ready.wait(min(remaining, LOSS_POLL_S) if lockstep else remaining)
-            ib.cmds_ready.clear()
 
 
 class _CheckpointCache:
