@@ -7,10 +7,10 @@ process instead, as one pickled frame on a pipe (`TickFrame`: the poses, who is 
 formation state when it changed, the scans the recording shows, the new events), and goes on.
 
 The child (``python -m sim_world.recording_worker``) runs under SCHED_IDLE on any CPU. Without
-a live viewer it only copies the frames to an anonymous spool file while the run goes on, and
-imports rerun and turns them into the recording once its input ends (`child_main`): rerun's
-work, ~0.6 ms of CPU a tick, and its threads slowed a lockstep run by a fifth even at
-SCHED_IDLE on a 2-core machine (time the cores seemed to idle was not free:
+a live viewer it only copies the frames to an anonymous spool file while the run goes on (in
+pauses: `_spool`), and imports rerun and turns them into the recording once its input ends
+(`child_main`): rerun's work, ~0.6 ms of CPU a tick, and its threads slowed a lockstep run by a
+fifth even at SCHED_IDLE on a 2-core machine (time the cores seemed to idle was not free:
 docs/decisions.md). With a live viewer (`Opening.viewer_url`) it converts every frame as it
 comes, as the viewer needs.
 
