@@ -374,16 +374,20 @@ def measure_passage(
         mask = inside[g]
         if not mask.any():
             continue
-        reaches = float(r[idx[g]].max()) > fringe_m
-        whole = None if mask.all() else _read_only(pts[g])
-        edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
-        bounds = [0, *edges.tolist(), len(mask)]
+        beams = idx[g]
+        reaches = float(r[beams].max()) > fringe_m
+        if mask.all():  # the whole obstacle in the window: one run, no breaks to look for
+            whole, bounds = None, [0, len(mask)]
+        else:
+            whole = _read_only(pts[g])
+            edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
+            bounds = [0, *edges.tolist(), len(mask)]
         for lo, hi in itertools.pairwise(bounds):
             if mask[lo]:  # a run of the obstacle's points inside the window
                 rows = g[lo:hi]
                 part = _read_only(pts[rows])  # indexing copied it: its own array already
                 cluster = Cluster(part, _read_only(_mean_rows(part)), whole)
-                raw.append((cluster, local[rows], idx[g]))
+                raw.append((cluster, local[rows], beams))
                 at_fringe.append(reaches)
 
     # Order by bearing in the path frame (x > 0 in the window: bearings in (-pi/2, pi/2)).
