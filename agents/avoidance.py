@@ -183,8 +183,12 @@ def avoid(
     obstacles_robot: NDArray[np.float64],
     p: AvoidanceParams,
     escape_sign: float = 0.0,
+    nominal_clearance_m: float | None = None,
 ) -> tuple[Twist, bool]:
     """Safe twist near `cmd`; returns (twist, whether avoidance changed it).
+
+    nominal_clearance_m: the clearance of `cmd`'s own arc from these same points, when the
+    caller measured it already (`command_clearance`, the same doubles); None: measured here.
 
     escape_sign: the direction (+1 CCW, -1 CW) of the turn in place this robot started when
     it last found itself wedged; 0 if none. A wedged robot keeps turning that way until a
@@ -201,10 +205,12 @@ def avoid(
     pts, sq = pts[near], sq[near]
     if len(pts) == 0:
         return cmd, False
-    nominal = _one_arc(float(cmd.v), float(cmd.omega), p.horizon_s, p.steps)
+    if nominal_clearance_m is None:
+        nominal = _one_arc(float(cmd.v), float(cmd.omega), p.horizon_s, p.steps)
+        nominal_clearance_m = float(clearance_along(nominal, pts)[0])
     # The command is taken as it is only with some room to spare: a command that grazes the
     # limit would flip-flop with the detour chosen next tick (a livelock beside a neighbour).
-    if keeps_clear(float(clearance_along(nominal, pts)[0]), p):
+    if keeps_clear(nominal_clearance_m, p):
         return cmd, False
     now_clear = float(np.sqrt(sq.min()))
     vs, ws, paths = window_rollout(max(cmd.v, 0.3 * p.v_max), p)

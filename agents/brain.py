@@ -705,7 +705,7 @@ class RobotBrain:
         hit = ranges < bound
         pts = ranges[hit, None] * units[hit]
         goal = None if goal_robot is None else np.asarray(goal_robot)
-        safe, changed = avoid(cmd, goal, pts, self.avoid_params, self._escape_sign)
+        safe, changed = avoid(cmd, goal, pts, self.avoid_params, self._escape_sign, clearance)
         wedged = changed and safe.v == 0.0 and safe.omega != 0.0
         # Commit to the first escape direction until the robot can drive again.
         self._escape_sign = (self._escape_sign or math.copysign(1.0, safe.omega)) if wedged else 0.0

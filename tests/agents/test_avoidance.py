@@ -164,8 +164,9 @@ def _scan(ranges: list[float], fov: float, dtype: type) -> tuple[np.ndarray, np.
 def test_the_command_clearance_is_what_avoid_decides_a_clear_command_by(
     scan, dtype, cmd, bound, escape
 ):
-    """The brain's one-call check of its command: kernel and numpy give the same double, and
-    where it says the command keeps clear, `avoid` on the same points keeps it unchanged."""
+    """The brain's one-call check of its command: kernel and numpy give the same double;
+    where it says the command keeps clear, `avoid` on the same points keeps it unchanged; and
+    `avoid` told this clearance (as the brain tells it) decides as it does measuring its own."""
     ranges, units = _scan(*scan, dtype)
     twist = Twist(*cmd)
     got = command_clearance(ranges, units, bound, twist, PARAMS)
@@ -176,6 +177,9 @@ def test_the_command_clearance_is_what_avoid_decides_a_clear_command_by(
         assert avoid(twist, None, pts, PARAMS, escape) == (twist, False)
     else:
         assert avoid(twist, None, pts, PARAMS, escape)[1] is True
+    goal = np.array([1.0, 0.3])
+    told = avoid(twist, goal, pts, PARAMS, escape, nominal_clearance_m=got)
+    assert told == avoid(twist, goal, pts, PARAMS, escape)
     want = min(
         (
             math.dist(q, p)
