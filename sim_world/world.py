@@ -8,6 +8,7 @@ on Ctrl-C, SIGTERM or a failure.
 from __future__ import annotations
 
 import base64
+import functools
 import importlib.util
 import json
 import logging
@@ -425,7 +426,7 @@ class WorldProcess:
         `swarm up` executes are timed by it, and a launcher whose session came up after the
         robots' would otherwise run them late, all at once (docs/decisions.md)."""
         deadline = time.monotonic() + self.cfg.await_observer_s
-        while self.cfg.await_observer_s > 0 and not self._publish.truth_observed():
+        while self.cfg.await_observer_s > 0 and not self._publish.truth_matched():
             if self.stop_requested.is_set():
                 return "interrupted"
             if time.monotonic() > deadline:
@@ -481,6 +482,7 @@ class WorldProcess:
             # Its start-up (imports, the opening frame) would otherwise share the cores with
             # the first ticks: the robots are up by now, and it has been starting meanwhile.
             self.recording.wait_ready()
+        self._publish.refresh()  # the observers waited for get the first tick's truth too
         scans = self.sim.scan()
         if self.resumed:
             text = f"resumed from the checkpoint at tick {self.sim.tick} (t = {self.sim.t:.1f} s)"
@@ -614,21 +616,17 @@ class WorldProcess:
         return time.monotonic()
 
     def _publish_sensors(self, nrids: set[int], scans: np.ndarray) -> None:
-        tick, t, counts = self.sim.tick, self.sim.t, self.sim.encoder_count
+        if not nrids:
+            return
+        tick, t = self.sim.tick, self.sim.t
+        # Python ints and one float32 copy for all rows: numpy scalars and a copy per robot
+        # were a third of this, every tick.
+        ticks, counts = self.encoder.tolist(), self.sim.encoder_count.tolist()
+        ranges = scans.astype(np.float32)
         for nrid in sorted(nrids):
             i = self.index[nrid]
-            self._publish.sensors(
-                SensorsMsg(
-                    nrid,
-                    tick,
-                    t,
-                    int(self.encoder[i, 0]),
-                    int(self.encoder[i, 1]),
-                    scans[i].astype(np.float32),
-                    int(counts[i, 0]),
-                    int(counts[i, 1]),
-                )
-            )
+            (n_l, n_r), (c_l, c_r) = ticks[i], counts[i]
+            self._publish.sensors(SensorsMsg(nrid, tick, t, n_l, n_r, ranges[i], c_l, c_r))
 
     def _note_seq(self, msg: CmdMsg) -> None:
         """Track each robot's command sequence; after a resume, record how far it moved on:
@@ -864,10 +862,13 @@ class _Publishers:
     """Declared publishers: sensors and truth drop under congestion (newest wins).
 
     The clock and the truth go out every tick, but only where a subscriber matches them
-    (`clock_observed`, `truth_observed`): Zenoh's matching status is what its routing knows at
-    that instant, so a subscriber gets every tick from its declaration on, as it would anyway,
-    and a run nobody watches does not build, encode and drop two messages a tick (~30 µs of
-    the world's tick in `benchmarks/bench_mission.py`, docs/decisions.md).
+    (`clock_observed`, `truth_observed`), and a run nobody watches does not build, encode and
+    drop two messages a tick (~30 µs of the world's tick in `benchmarks/bench_mission.py`,
+    docs/decisions.md). Whether one matches is kept by a matching listener of each publisher
+    (Zenoh calls it when the answer changes, about a millisecond after its routing knows):
+    asking the matching status itself cost ~9 µs a tick on the world's cold caches.
+    `refresh` reads the status itself, as `truth_matched` does, for the waits before the first
+    tick.
     """
 
     def __init__(self, session: zenoh.Session, keys: Keys, nrids: tuple[int, ...]) -> None:
@@ -878,6 +879,20 @@ class _Publishers:
         self._clock = session.declare_publisher(keys.clock, congestion_control=drop)
         self._truth = session.declare_publisher(keys.truth, congestion_control=drop)
         self._events = session.declare_publisher(keys.events)
+        self._observed = {"clock": False, "truth": False}
+        self._listeners = [
+            pub.declare_matching_listener(direct(functools.partial(self._on_matching, name)))
+            for name, pub in (("clock", self._clock), ("truth", self._truth))
+        ]
+        self.refresh()
+
+    def _on_matching(self, name: str, status: zenoh.MatchingStatus) -> None:
+        self._observed[name] = bool(status.matching)
+
+    def refresh(self) -> None:
+        """Both answers from the matching status itself (a listener's may lag by a moment)."""
+        self._observed["clock"] = bool(self._clock.matching_status.matching)
+        self._observed["truth"] = self.truth_matched()
 
     def sensors(self, msg: SensorsMsg) -> None:
         self._sensors[msg.nrid].put(encode(msg))
@@ -888,13 +903,17 @@ class _Publishers:
     def truth(self, msg: TruthMsg) -> None:
         self._truth.put(encode(msg))
 
-    def truth_observed(self) -> bool:
-        """Whether a subscriber of the truth is known to this session."""
+    def truth_matched(self) -> bool:
+        """Whether a subscriber of the truth is known to this session, asked of Zenoh now."""
         return bool(self._truth.matching_status.matching)
 
+    def truth_observed(self) -> bool:
+        """Whether a subscriber of the truth is known to this session (as last told)."""
+        return self._observed["truth"]
+
     def clock_observed(self) -> bool:
-        """Whether a subscriber of the clock is known to this session."""
-        return bool(self._clock.matching_status.matching)
+        """Whether a subscriber of the clock is known to this session (as last told)."""
+        return self._observed["clock"]
 
     def event(self, t: float, source: str, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)

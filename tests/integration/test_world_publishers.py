@@ -1,8 +1,9 @@
 """The world puts its clock and its truth only where a subscriber matches them (real Zenoh).
 
-`sim_world.world._Publishers` asks Zenoh's matching status each tick instead of building,
-encoding and dropping two messages a tick nobody hears; a subscriber declared mid-run must get
-every tick from then on, and one that goes must stop being counted.
+`sim_world.world._Publishers` keeps, by a matching listener of each publisher, whether anyone
+subscribes, instead of building, encoding and dropping two messages a tick nobody hears; a
+subscriber declared mid-run must be counted (and get the messages) from then on, one that goes
+must stop being counted, and one there before the publishers is counted at once.
 """
 
 from __future__ import annotations
@@ -61,8 +62,12 @@ def test_clock_and_truth_are_observed_only_while_someone_subscribes() -> None:
             KEYS.truth, direct(lambda s: truths.put(decode(TruthMsg, s.payload.to_bytes())))
         )
         assert _until(pubs.truth_observed)
+        assert pubs.truth_matched()
         pubs.truth(_truth(8))
         assert truths.get(timeout=WAIT_S).tick == 8
+        later = _Publishers(world, KEYS, (1, 2))  # declared with both subscribers there
+        assert later.clock_observed() and later.truth_observed()
         clock_sub.undeclare()
         truth_sub.undeclare()
         assert _until(lambda: not pubs.clock_observed() and not pubs.truth_observed())
+        assert not pubs.truth_matched()
