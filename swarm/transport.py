@@ -39,10 +39,12 @@ from swarm.keys import validate_swarm_id
 # otherwise.
 RUNTIME_DEFAULT = "(rx: (worker_threads: 4))"
 # The children of a local low-latency run (a small mesh on loopback, `launcher.up.local_env`):
-# the links a process accepted are polled by the receive threads themselves, not by the
-# acceptor's thread, which then woke a receive thread for every message (docs/decisions.md,
-# "The acceptor's links on the receive threads").
-RUNTIME_LOCAL = "(rx: (worker_threads: 4), acc: (handover: rx))"
+# one runtime of four threads accepts, dials, polls and reads every link. A link is polled by
+# the runtime that opened it, and read by the receive threads: each message on a link a
+# process accepted woke the acceptor's thread first, and on a link it dialled (a robot's link
+# to the world, which brings its sensors) a `net` thread, which then woke a receive thread
+# (docs/decisions.md, "One runtime for a local run's links").
+RUNTIME_LOCAL = "(net: (worker_threads: 4), acc: (handover: net), rx: (handover: net))"
 # The user's own choice, which always wins (our default, inherited from a parent process of
 # ours that imported this module, is none).
 USER_RUNTIME = os.environ.get("ZENOH_RUNTIME")

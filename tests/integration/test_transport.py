@@ -213,7 +213,7 @@ def test_a_local_run_uses_low_latency_only_for_a_team_its_mesh_forms_with(
 
 
 @pytest.mark.parametrize("robots", [5, LOW_LATENCY_MAX_ROBOTS, 25])
-def test_only_a_local_low_latency_run_hands_the_acceptors_links_to_the_receive_threads(
+def test_only_a_local_low_latency_run_gets_the_local_runtime(
     tmp_path: Path, robots: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     sc = load_scenario(str(wedge_scenario(robots, 10.0, tmp_path)))
@@ -227,42 +227,46 @@ def test_only_a_local_low_latency_run_hands_the_acceptors_links_to_the_receive_t
 THREAD_NAMES = r"""
 import glob, sys, time
 from swarm.transport import free_tcp_port, local_options, open_session
-acceptor = {"local": "rx-", "default": "acc-"}[sys.argv[1]]  # whose threads accept links
-with open_session(local_options(free_tcp_port(), listen=True)):
-    deadline = time.monotonic() + 10
-    while True:  # Zenoh starts a runtime's threads when the session first needs them
+port = free_tcp_port()
+with open_session(local_options(port, listen=True)) as world:
+    got = []
+    world.declare_subscriber("threads/ping", lambda s: got.append(1))
+    with open_session(local_options(port, listen=False)) as robot:  # a link, dialled and accepted
+        pub = robot.declare_publisher("threads/ping")
+        deadline = time.monotonic() + 20
+        while not got:  # until a message came over the link: every runtime it needs is up
+            assert time.monotonic() < deadline, "no message over the link"
+            pub.put(b"x")
+            time.sleep(0.01)  # put rate, not synchronisation
         tasks = glob.glob("/proc/self/task/*/comm")
-        names = {open(f).read().strip().rstrip("0123456789") for f in tasks}
-        if acceptor in names:
-            break
-        assert time.monotonic() < deadline, sorted(names)
-        time.sleep(0.01)  # polling period of a condition with a deadline
-    print(" ".join(sorted(names)))
+        print(" ".join(sorted({open(f).read().strip().rstrip("0123456789") for f in tasks})))
 """
 
 
 @pytest.mark.integration
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("runtime", ["local", "default"])
-def test_a_child_given_the_local_runtime_runs_no_acceptor_thread(
+def test_a_child_given_the_local_runtime_runs_its_links_on_one_runtime(
     tmp_path: Path, runtime: str
 ) -> None:
     """The environment `spawn` adds reaches Zenoh in the child, although the child imports
-    swarm.transport (which sets our default only where none is set) before its session."""
+    swarm.transport (which sets our default only where none is set) before its session: with
+    it, a link dialled and accepted and a message over it start no acceptor's and no receive
+    threads (the `net` runtime's do it all); without it, they start both."""
     sc = load_scenario("paper-fig16")
     env = local_env(sc) if runtime == "local" else {}
     log = tmp_path / "child.log"
-    proc = spawn([sys.executable, "-c", THREAD_NAMES, runtime], log, extra_env=env)
+    proc = spawn([sys.executable, "-c", THREAD_NAMES], log, extra_env=env)
     try:
-        assert proc.wait(timeout=30) == 0, log.read_text()
+        assert proc.wait(timeout=45) == 0, log.read_text()
     except subprocess.TimeoutExpired:
         pytest.fail(f"the child did not finish: {log.read_text()}")
     finally:
         end_process(proc)
     names = log.read_text().split()
-    assert ("acc-" in names) is (runtime == "default")
-    if runtime == "local":  # the default starts its receive threads only with a link
-        assert "rx-" in names
+    assert "net-" in names, names
+    assert ("acc-" in names) is (runtime == "default"), names
+    assert ("rx-" in names) is (runtime == "default"), names
 
 
 def test_local_options_are_loopback_peers_without_multicast() -> None:
