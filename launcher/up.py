@@ -134,8 +134,10 @@ def uses_low_latency(sc: Scenario, *, secure: bool = False) -> bool:
 def local_env(sc: Scenario, *, secure: bool = False) -> dict[str, str]:
     """The environment that the world and every robot of a local run of `sc` add: with the
     low-latency transport (a small mesh), Zenoh's runtime of `swarm.transport.RUNTIME_LOCAL`,
-    unless the user has chosen a ZENOH_RUNTIME of their own. Not for larger meshes: with the
-    connector's links handed over too, 10 robots' start-up hung (docs/decisions.md)."""
+    unless the user has chosen a ZENOH_RUNTIME of their own. Not for larger meshes, routers or
+    `--secure`: there four receive threads keep a cut link's linger from stalling a process,
+    and a merged runtime was never measured (docs/decisions.md, "One runtime for a local
+    run's links")."""
     if USER_RUNTIME is not None or not uses_low_latency(sc, secure=secure):
         return {}
     return {"ZENOH_RUNTIME": RUNTIME_LOCAL}
