@@ -619,14 +619,15 @@ class WorldProcess:
         if not nrids:
             return
         tick, t = self.sim.tick, self.sim.t
-        # Python ints and one float32 copy for all rows: numpy scalars and a copy per robot
-        # were a third of this, every tick.
+        # Python ints, and one float32 copy of these robots' rows (a tick's two calls convert
+        # each row once): numpy scalars and a copy per robot were a third of this.
         ticks, counts = self.encoder.tolist(), self.sim.encoder_count.tolist()
-        ranges = scans.astype(np.float32)
-        for nrid in sorted(nrids):
-            i = self.index[nrid]
+        order = sorted(nrids)
+        rows = [self.index[n] for n in order]
+        ranges = scans[rows].astype(np.float32)
+        for k, (nrid, i) in enumerate(zip(order, rows, strict=True)):
             (n_l, n_r), (c_l, c_r) = ticks[i], counts[i]
-            self._publish.sensors(SensorsMsg(nrid, tick, t, n_l, n_r, ranges[i], c_l, c_r))
+            self._publish.sensors(SensorsMsg(nrid, tick, t, n_l, n_r, ranges[k], c_l, c_r))
 
     def _note_seq(self, msg: CmdMsg) -> None:
         """Track each robot's command sequence; after a resume, record how far it moved on:
